@@ -1,0 +1,460 @@
+"""Configuration YAML -> frozen dataclasses, validated with key paths.
+
+One YAML file describes one robot set-up: the URDF, the actuated joints, actuator limits,
+motor and friction terms and the barycentric parameter box. Every key is documented with
+its unit in ``docs/config.md``. Paths are relative to the YAML file.
+
+A *per-joint map* is ``{joint: value}`` with ``all:`` as the default for joints not
+named; a *value* is a number (exact) or ``[lo, hi]`` (an interval). Errors are raised as
+:class:`~iacli.errors.ConfigError` with the message ``FILE: key.path: what is wrong``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from iacli.dynamics.urdf import UrdfInfo, read_urdf
+from iacli.errors import ConfigError, ModelError
+
+INERTIA_KEYS = ("ixx", "ixy", "iyy", "ixz", "iyz", "izz")
+"""Order of inertia entries everywhere in iacli (pinocchio's dynamic-parameter order)."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A closed real interval ``[lo, hi]`` (``lo <= hi``); a point when ``lo == hi``."""
+
+    lo: float
+    hi: float
+
+    @property
+    def is_point(self) -> bool:
+        return self.lo == self.hi
+
+    @property
+    def mid(self) -> float:
+        return 0.5 * (self.lo + self.hi)
+
+    def clip(self, x: float) -> float:
+        return min(max(x, self.lo), self.hi)
+
+    def __str__(self) -> str:
+        return f"{self.lo:g}" if self.is_point else f"[{self.lo:g}, {self.hi:g}]"
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    urdf: Path
+    joints: tuple[str, ...]
+    """Actuated joints, in the order used for every (T, n) array and CSV column."""
+    locked: tuple[tuple[str, float], ...]
+    """Movable URDF joints not actuated, with the position they are locked at (rad or m)."""
+    gravity: tuple[float, float, float]
+    """Gravity vector in the URDF root frame, m/s^2."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Actuator limits per configured joint (N·m or N; A for current)."""
+
+    torque: tuple[Interval, ...] | None
+    current: tuple[Interval, ...] | None
+
+
+@dataclass(frozen=True)
+class JointTerms:
+    """Per-joint terms of eq. (1) and (20)-(21), one entry per configured joint."""
+
+    torque_per_amp: tuple[Interval, ...] | None
+    """N·m/A (N/A prismatic) at the joint side, > 0; ``None`` when not configured."""
+    rotor_inertia: tuple[Interval, ...]
+    """K_r^2 I_m at the joint side, kg·m^2 (kg prismatic)."""
+    viscous: tuple[Interval, ...]
+    """F_v, N·m·s/rad."""
+    coulomb: tuple[Interval, ...]
+    """F_c1, N·m."""
+    coulomb_extra: tuple[Interval, ...]
+    """[F_c2] of eq. (21), N·m."""
+    zero_velocity_band: tuple[Interval, ...]
+    """[F_c3] of eq. (21), rad/s: sgn(qd - [F_c3])."""
+    disturbance: tuple[Interval, ...]
+    """[d], N·m."""
+    acceleration_error: tuple[Interval, ...]
+    """[delta_qdd] of eq. (20), rad/s^2."""
+
+
+@dataclass(frozen=True)
+class LinkUncertainty:
+    """Barycentric box of one URDF link (link frame).
+
+    ``mass`` is absolute (kg); ``com_offset`` (x, y, z) is added to the URDF COM (m);
+    the inertia about the COM is either ``inertia_scale`` times the URDF value or the
+    absolute entries ``inertia_entries`` in :data:`INERTIA_KEYS` order (kg·m^2).
+    """
+
+    link: str
+    mass: Interval
+    com_offset: tuple[Interval, Interval, Interval]
+    inertia_scale: Interval | None
+    inertia_entries: tuple[Interval, ...] | None
+
+
+@dataclass(frozen=True)
+class Payload:
+    """An extra rigid body fixed to ``link``: mass (kg), COM in the link frame (m),
+    inertia about its COM in :data:`INERTIA_KEYS` order (kg·m^2, default 0: point mass)."""
+
+    name: str
+    link: str
+    mass: Interval
+    com: tuple[Interval, Interval, Interval]
+    inertia: tuple[Interval, ...]
+
+
+@dataclass(frozen=True)
+class Config:
+    """A parsed and validated iacli configuration."""
+
+    path: Path
+    robot: RobotConfig
+    limits: Limits
+    terms: JointTerms
+    links: tuple[LinkUncertainty, ...]
+    payloads: tuple[Payload, ...]
+    urdf_info: UrdfInfo = field(repr=False, compare=False)
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return self.robot.joints
+
+    @property
+    def n(self) -> int:
+        return len(self.robot.joints)
+
+    def require_limits(self, command: str) -> None:
+        """Raise a :class:`ConfigError` if no actuator limits are configured."""
+        if self.limits.torque is None and self.limits.current is None:
+            raise ConfigError(f"{self.path}: limits: missing, needed by `iacli {command}`")
+
+    def require_torque_per_amp(self, why: str) -> tuple[Interval, ...]:
+        if self.terms.torque_per_amp is None:
+            raise ConfigError(f"{self.path}: motors.torque_per_amp: missing, needed for {why}")
+        return self.terms.torque_per_amp
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+class _Ctx:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, key: str, what: str) -> ConfigError:
+        return ConfigError(f"{self.path}: {key}: {what}" if key else f"{self.path}: {what}")
+
+    def mapping(self, obj: Any, key: str, allowed: tuple[str, ...] | None = None) -> dict[str, Any]:
+        if obj is None:
+            return {}
+        if not isinstance(obj, Mapping):
+            raise self.fail(key, f"expected a mapping, got {type(obj).__name__}")
+        out = {str(k): v for k, v in obj.items()}
+        if allowed is not None:
+            for k in out:
+                if k not in allowed:
+                    raise self.fail(_join(key, k), f"unknown key (allowed: {', '.join(allowed)})")
+        return out
+
+    def number(self, obj: Any, key: str) -> float:
+        if isinstance(obj, bool) or not isinstance(obj, (int, float)):
+            raise self.fail(key, f"expected a number, got {obj!r}")
+        v = float(obj)
+        if not math.isfinite(v):
+            raise self.fail(key, f"must be finite, got {obj!r}")
+        return v
+
+    def interval(self, obj: Any, key: str) -> Interval:
+        if isinstance(obj, (list, tuple)):
+            if len(obj) != 2:
+                raise self.fail(key, f"expected a number or [lo, hi], got a list of {len(obj)}")
+            lo = self.number(obj[0], key)
+            hi = self.number(obj[1], key)
+            if lo > hi:
+                raise self.fail(key, f"lo > hi ({lo:g} > {hi:g})")
+            return Interval(lo, hi)
+        if isinstance(obj, bool) or not isinstance(obj, (int, float)):
+            raise self.fail(key, f"expected a number or [lo, hi], got {obj!r}")
+        v = self.number(obj, key)
+        return Interval(v, v)
+
+
+def _join(a: str, b: str) -> str:
+    return f"{a}.{b}" if a else b
+
+
+def _nonneg(ctx: _Ctx, iv: Interval, key: str, what: str = "must be >= 0") -> Interval:
+    if iv.lo < 0:
+        raise ctx.fail(key, f"{what}, got {iv}")
+    return iv
+
+
+def _joint_map(
+    ctx: _Ctx, obj: Any, key: str, joints: tuple[str, ...], info: UrdfInfo,
+    default: tuple[Interval, ...] | None, *, nonneg: bool = False, positive: bool = False,
+) -> tuple[Interval, ...] | None:
+    """Parse a per-joint map into a tuple in configured-joint order."""
+    if obj is None:
+        return default
+    m = ctx.mapping(obj, key)
+    base: Interval | None = None
+    if "all" in m:
+        base = ctx.interval(m["all"], _join(key, "all"))
+    out: list[Interval | None] = [base] * len(joints) if base is not None else (
+        list(default) if default is not None else [None] * len(joints))
+    for name, val in m.items():
+        if name == "all":
+            continue
+        k = _join(key, name)
+        if name not in joints:
+            if name in info.joints:
+                raise ctx.fail(k, f"joint {name!r} is not actuated (not in robot.joints)")
+            raise ctx.fail(k, f"unknown joint {name!r} (not in {info.path.name})")
+        out[joints.index(name)] = ctx.interval(val, k)
+    missing = [j for j, v in zip(joints, out) if v is None]
+    if missing:
+        raise ctx.fail(key, f"no value for joint(s) {', '.join(missing)} (add them or `all:`)")
+    result = tuple(v for v in out if v is not None)
+    for j, iv in zip(joints, result):
+        if positive and iv.lo <= 0:
+            raise ctx.fail(_join(key, j), f"must be > 0, got {iv}")
+        if nonneg:
+            _nonneg(ctx, iv, _join(key, j))
+    return result
+
+
+def _xyz(ctx: _Ctx, obj: Any, key: str) -> tuple[Interval, Interval, Interval]:
+    m = ctx.mapping(obj, key, ("x", "y", "z"))
+    x, y, z = (ctx.interval(m.get(a, 0.0), _join(key, a)) for a in ("x", "y", "z"))
+    return (x, y, z)
+
+
+def _inertia_entries(
+    ctx: _Ctx, m: dict[str, Any], key: str, default: tuple[float, ...]
+) -> tuple[Interval, ...]:
+    out = []
+    for k, d in zip(INERTIA_KEYS, default):
+        out.append(ctx.interval(m.get(k, d), _join(key, k)))
+    return tuple(out)
+
+
+def _urdf_ic_entries(info: UrdfInfo, link: str) -> tuple[float, ...]:
+    inert = info.links[link]
+    if inert is None:
+        return (0.0,) * 6
+    i = inert.inertia
+    return (i[0, 0], i[0, 1], i[1, 1], i[0, 2], i[1, 2], i[2, 2])
+
+
+def _link_uncertainty(
+    ctx: _Ctx, link: str, obj: Any, key: str, info: UrdfInfo
+) -> LinkUncertainty:
+    m = ctx.mapping(obj, key, ("mass", "com", "inertia"))
+    inert = info.links[link]
+    urdf_mass = inert.mass if inert is not None else 0.0
+    mkey = _join(key, "mass")
+    if "mass" not in m:
+        mass = Interval(urdf_mass, urdf_mass)
+    elif isinstance(m["mass"], Mapping):
+        mm = ctx.mapping(m["mass"], mkey, ("scale",))
+        if "scale" not in mm:
+            raise ctx.fail(mkey, "expected a number, [lo, hi] or {scale: ...}")
+        s = _nonneg(ctx, ctx.interval(mm["scale"], _join(mkey, "scale")),
+                    _join(mkey, "scale"), "scale must be >= 0")
+        mass = Interval(s.lo * urdf_mass, s.hi * urdf_mass)
+    else:
+        mass = ctx.interval(m["mass"], mkey)
+    _nonneg(ctx, mass, mkey, "negative mass")
+    com = _xyz(ctx, m.get("com"), _join(key, "com"))
+    ikey = _join(key, "inertia")
+    scale: Interval | None = None
+    entries: tuple[Interval, ...] | None = None
+    if "inertia" in m:
+        im = ctx.mapping(m["inertia"], ikey, ("scale", *INERTIA_KEYS))
+        if "scale" in im:
+            if len(im) > 1:
+                raise ctx.fail(ikey, "give either scale or absolute entries, not both")
+            scale = _nonneg(ctx, ctx.interval(im["scale"], _join(ikey, "scale")),
+                            _join(ikey, "scale"), "scale must be >= 0")
+        else:
+            entries = _inertia_entries(ctx, im, ikey, _urdf_ic_entries(info, link))
+    if scale is None and entries is None:
+        scale = Interval(1.0, 1.0)
+    return LinkUncertainty(link, mass, com, scale, entries)
+
+
+def _payloads(ctx: _Ctx, obj: Any, key: str, info: UrdfInfo) -> tuple[Payload, ...]:
+    if obj is None:
+        return ()
+    items = obj if isinstance(obj, list) else [obj]
+    out = []
+    for idx, it in enumerate(items):
+        k = f"{key}[{idx}]" if isinstance(obj, list) else key
+        m = ctx.mapping(it, k, ("name", "link", "mass", "com", "inertia"))
+        link = m.get("link")
+        if not isinstance(link, str):
+            raise ctx.fail(_join(k, "link"), "missing (the URDF link the payload is fixed to)")
+        if link not in info.links:
+            raise ctx.fail(_join(k, "link"), f"unknown link {link!r} (not in {info.path.name})")
+        if "mass" not in m:
+            raise ctx.fail(_join(k, "mass"), "missing")
+        mass = _nonneg(ctx, ctx.interval(m["mass"], _join(k, "mass")), _join(k, "mass"),
+                       "negative mass")
+        com = _xyz(ctx, m.get("com"), _join(k, "com"))
+        ikey = _join(k, "inertia")
+        im = ctx.mapping(m.get("inertia"), ikey, INERTIA_KEYS)
+        inertia = _inertia_entries(ctx, im, ikey, (0.0,) * 6)
+        name = str(m.get("name", f"payload{idx}" if isinstance(obj, list) else "payload"))
+        out.append(Payload(name, link, mass, com, inertia))
+    return tuple(out)
+
+
+TOP_KEYS = ("robot", "limits", "motors", "friction", "disturbance", "acceleration_error",
+            "uncertainty")
+
+
+def parse_config(data: Any, path: Path) -> Config:
+    """Validate an already-loaded YAML document (``path`` locates the file)."""
+    ctx = _Ctx(path)
+    top = ctx.mapping(data, "", TOP_KEYS)
+    robot = ctx.mapping(top.get("robot"), "robot", ("urdf", "joints", "locked", "gravity"))
+    if "urdf" not in robot or not isinstance(robot["urdf"], str):
+        raise ctx.fail("robot.urdf", "missing (path to the URDF, relative to this file)")
+    urdf_path = (path.parent / robot["urdf"]).resolve()
+    try:
+        info = read_urdf(urdf_path)
+    except ModelError as exc:
+        raise ConfigError(f"{path}: robot.urdf: {exc}") from None
+    movable = info.movable_joints
+    if "joints" in robot:
+        jl = robot["joints"]
+        if not isinstance(jl, list) or not jl:
+            raise ctx.fail("robot.joints", "expected a non-empty list of joint names")
+        for i, j in enumerate(jl):
+            if j not in info.joints:
+                raise ctx.fail(f"robot.joints[{i}]", f"unknown joint {j!r} (not in "
+                               f"{info.path.name})")
+            if j not in movable:
+                raise ctx.fail(f"robot.joints[{i}]", f"joint {j!r} is {info.joints[j].type},"
+                               " not movable")
+        if len(set(jl)) != len(jl):
+            raise ctx.fail("robot.joints", "a joint is listed twice")
+        joints = tuple(str(j) for j in jl)
+    else:
+        joints = tuple(movable)
+    if not joints:
+        raise ctx.fail("robot.joints", f"{info.path.name} has no movable joint")
+    locked_map = ctx.mapping(robot.get("locked"), "robot.locked")
+    locked: list[tuple[str, float]] = []
+    for j in movable:
+        if j in joints:
+            continue
+        locked.append((j, ctx.number(locked_map.get(j, 0.0), f"robot.locked.{j}")))
+    for j in locked_map:
+        if j not in info.joints:
+            raise ctx.fail(f"robot.locked.{j}", f"unknown joint {j!r}")
+        if j in joints:
+            raise ctx.fail(f"robot.locked.{j}", "joint is actuated (listed in robot.joints)")
+    g = robot.get("gravity", [0.0, 0.0, -9.81])
+    if not isinstance(g, list) or len(g) != 3:
+        raise ctx.fail("robot.gravity", "expected [gx, gy, gz] in m/s^2")
+    gravity = (ctx.number(g[0], "robot.gravity"), ctx.number(g[1], "robot.gravity"),
+               ctx.number(g[2], "robot.gravity"))
+
+    def jmap(obj: Any, key: str, default: tuple[Interval, ...] | None,
+             **kw: bool) -> tuple[Interval, ...] | None:
+        return _joint_map(ctx, obj, key, joints, info, default, **kw)
+
+    def zeros() -> tuple[Interval, ...]:
+        return tuple(Interval(0.0, 0.0) for _ in joints)
+
+    limits_m = ctx.mapping(top.get("limits"), "limits", ("torque", "current"))
+    torque_lim = jmap(limits_m.get("torque"), "limits.torque", None)
+    current_lim = jmap(limits_m.get("current"), "limits.current", None)
+    for name, lim in (("torque", torque_lim), ("current", current_lim)):
+        for j, iv in zip(joints, lim or ()):
+            if not iv.lo < iv.hi:
+                raise ctx.fail(f"limits.{name}.{j}", f"expected [lower, upper] with lower < "
+                               f"upper, got {iv}")
+    motors = ctx.mapping(top.get("motors"), "motors", ("torque_per_amp", "rotor_inertia"))
+    friction = ctx.mapping(top.get("friction"), "friction",
+                           ("viscous", "coulomb", "coulomb_extra", "zero_velocity_band"))
+    urdf_damping = tuple(Interval(info.joints[j].damping, info.joints[j].damping)
+                         for j in joints)
+    urdf_friction = tuple(Interval(info.joints[j].friction, info.joints[j].friction)
+                          for j in joints)
+    tpa = jmap(motors.get("torque_per_amp"), "motors.torque_per_amp", None, positive=True)
+    if current_lim is not None and tpa is None:
+        raise ctx.fail("motors.torque_per_amp", "missing, needed by limits.current")
+    terms = JointTerms(
+        torque_per_amp=tpa,
+        rotor_inertia=jmap(motors.get("rotor_inertia"), "motors.rotor_inertia", zeros(),
+                           nonneg=True) or zeros(),
+        viscous=jmap(friction.get("viscous"), "friction.viscous", urdf_damping,
+                     nonneg=True) or zeros(),
+        coulomb=jmap(friction.get("coulomb"), "friction.coulomb", urdf_friction,
+                     nonneg=True) or zeros(),
+        coulomb_extra=jmap(friction.get("coulomb_extra"), "friction.coulomb_extra",
+                           zeros()) or zeros(),
+        zero_velocity_band=jmap(friction.get("zero_velocity_band"),
+                                "friction.zero_velocity_band", zeros()) or zeros(),
+        disturbance=jmap(top.get("disturbance"), "disturbance", zeros()) or zeros(),
+        acceleration_error=jmap(top.get("acceleration_error"), "acceleration_error",
+                                zeros()) or zeros(),
+    )
+    unc = ctx.mapping(top.get("uncertainty"), "uncertainty", ("links", "payload"))
+    links_m = ctx.mapping(unc.get("links"), "uncertainty.links")
+    links = []
+    for lk, spec in links_m.items():
+        key = f"uncertainty.links.{lk}"
+        if lk not in info.links:
+            raise ctx.fail(key, f"unknown link {lk!r} (not in {info.path.name})")
+        links.append(_link_uncertainty(ctx, lk, spec, key, info))
+    payloads = _payloads(ctx, unc.get("payload"), "uncertainty.payload", info)
+    return Config(
+        path=path,
+        robot=RobotConfig(urdf_path, joints, tuple(locked), gravity),
+        limits=Limits(torque_lim, current_lim),
+        terms=terms,
+        links=tuple(links),
+        payloads=payloads,
+        urdf_info=info,
+    )
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a configuration YAML file.
+
+    Raises :class:`~iacli.errors.ConfigError` (one line: file, key path, reason).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read config ({exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ConfigError(f"{p}: {where}{problem}") from None
+    if data is None:
+        raise ConfigError(f"{p}: the file is empty")
+    return parse_config(data, p)

@@ -1,0 +1,205 @@
+"""A small structural reader for URDF files (names, tree, inertials, limits).
+
+pinocchio builds the kinematic and dynamic model; this module reads the same XML for
+what pinocchio does not give back in a convenient form (each link's own inertial before
+fixed joints are merged, joint limits and ``<dynamics>``), and validates what iacli
+cannot handle, with clear messages: floating and planar joints, mimic joints, links with
+two parents (loops), several roots. Meshes are never opened.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iacli.errors import ModelError
+
+FloatArray = NDArray[np.float64]
+
+MOVABLE = ("revolute", "continuous", "prismatic")
+SUPPORTED = (*MOVABLE, "fixed")
+
+
+@dataclass(frozen=True)
+class UrdfInertial:
+    """A link's ``<inertial>``: mass (kg), COM (m) and inertia about the COM (kg·m^2).
+
+    ``com`` (3,) and ``inertia`` (3, 3) are expressed in the link frame (the
+    ``<origin rpy>`` of the inertial has been applied).
+    """
+
+    mass: float
+    com: FloatArray
+    inertia: FloatArray
+
+
+@dataclass(frozen=True)
+class UrdfJoint:
+    name: str
+    type: str
+    parent: str
+    child: str
+    lower: float | None
+    upper: float | None
+    effort: float | None
+    velocity: float | None
+    damping: float
+    friction: float
+
+
+@dataclass(frozen=True)
+class UrdfInfo:
+    """What iacli reads itself from a URDF file (see module docstring)."""
+
+    path: Path
+    name: str
+    root: str
+    links: dict[str, UrdfInertial | None]
+    joints: dict[str, UrdfJoint]
+
+    @property
+    def movable_joints(self) -> list[str]:
+        return [j.name for j in self.joints.values() if j.type in MOVABLE]
+
+
+def rpy_matrix(r: float, p: float, y: float) -> FloatArray:
+    """Rotation matrix of URDF roll-pitch-yaw (fixed axes X, Y, Z): ``Rz(y) Ry(p) Rx(r)``."""
+    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
+                              math.cos(y), math.sin(y))
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def _floats(text: str | None, n: int, where: str, path: Path) -> list[float]:
+    if text is None:
+        return [0.0] * n
+    try:
+        vals = [float(v) for v in text.split()]
+    except ValueError:
+        raise ModelError(f"{path}: {where}: expected {n} numbers, got {text!r}") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ModelError(f"{path}: {where}: expected {n} finite numbers, got {text!r}")
+    return vals
+
+
+def _attr_float(el: ET.Element | None, key: str, where: str, path: Path) -> float | None:
+    if el is None or el.get(key) is None:
+        return None
+    return _floats(el.get(key), 1, f"{where} {key}", path)[0]
+
+
+def read_urdf(path: str | Path) -> UrdfInfo:
+    """Parse and validate a URDF file; raise :class:`ModelError` with a one-line reason."""
+    p = Path(path)
+    try:
+        root_el = ET.parse(p).getroot()
+    except FileNotFoundError:
+        raise ModelError(f"{p}: URDF file not found") from None
+    except ET.ParseError as exc:
+        raise ModelError(f"{p}: not a valid XML/URDF file ({exc})") from None
+    except OSError as exc:
+        raise ModelError(f"{p}: cannot read URDF ({exc.strerror})") from None
+    if root_el.tag != "robot":
+        raise ModelError(f"{p}: root element is <{root_el.tag}>, expected <robot>")
+
+    links: dict[str, UrdfInertial | None] = {}
+    for el in root_el.findall("link"):
+        name = el.get("name")
+        if not name:
+            raise ModelError(f"{p}: a <link> has no name")
+        if name in links:
+            raise ModelError(f"{p}: link {name!r} is defined twice")
+        inertial = el.find("inertial")
+        if inertial is None:
+            links[name] = None
+            continue
+        where = f"link {name!r} inertial"
+        origin = inertial.find("origin")
+        xyz = _floats(origin.get("xyz") if origin is not None else None, 3, f"{where} xyz", p)
+        rpy = _floats(origin.get("rpy") if origin is not None else None, 3, f"{where} rpy", p)
+        mass_el = inertial.find("mass")
+        mass = _attr_float(mass_el, "value", f"{where} mass", p)
+        if mass is None or mass < 0:
+            raise ModelError(f"{p}: {where}: missing or negative <mass value>")
+        it = inertial.find("inertia")
+        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        vals = {k: (_attr_float(it, k, where, p) or 0.0) for k in keys}
+        ic = np.array([
+            [vals["ixx"], vals["ixy"], vals["ixz"]],
+            [vals["ixy"], vals["iyy"], vals["iyz"]],
+            [vals["ixz"], vals["iyz"], vals["izz"]],
+        ])
+        rot = rpy_matrix(*rpy)
+        links[name] = UrdfInertial(mass, np.array(xyz), rot @ ic @ rot.T)
+
+    joints: dict[str, UrdfJoint] = {}
+    parent_of: dict[str, str] = {}
+    for el in root_el.findall("joint"):
+        name = el.get("name")
+        jtype = el.get("type", "")
+        if not name:
+            raise ModelError(f"{p}: a <joint> has no name")
+        if name in joints:
+            raise ModelError(f"{p}: joint {name!r} is defined twice")
+        if jtype in ("floating", "planar"):
+            raise ModelError(
+                f"{p}: joint {name!r} is {jtype}: iacli supports fixed-base chains only "
+                "(revolute, continuous, prismatic and fixed joints)"
+            )
+        if jtype not in SUPPORTED:
+            raise ModelError(f"{p}: joint {name!r} has unsupported type {jtype!r}")
+        if el.find("mimic") is not None:
+            raise ModelError(f"{p}: joint {name!r} is a mimic joint: not supported by iacli")
+        par = el.find("parent")
+        chi = el.find("child")
+        parent = par.get("link") if par is not None else None
+        child = chi.get("link") if chi is not None else None
+        if not parent or not child:
+            raise ModelError(f"{p}: joint {name!r} lacks a parent or child link")
+        for lk in (parent, child):
+            if lk not in links:
+                raise ModelError(f"{p}: joint {name!r} refers to unknown link {lk!r}")
+        if child in parent_of:
+            raise ModelError(
+                f"{p}: link {child!r} has two parent joints ({parent_of[child]!r}, {name!r}):"
+                " kinematic loops are not supported"
+            )
+        parent_of[child] = name
+        lim = el.find("limit")
+        dyn = el.find("dynamics")
+        where = f"joint {name!r}"
+        joints[name] = UrdfJoint(
+            name=name, type=jtype, parent=parent, child=child,
+            lower=_attr_float(lim, "lower", where, p) if jtype != "continuous" else None,
+            upper=_attr_float(lim, "upper", where, p) if jtype != "continuous" else None,
+            effort=_attr_float(lim, "effort", where, p),
+            velocity=_attr_float(lim, "velocity", where, p),
+            damping=_attr_float(dyn, "damping", where, p) or 0.0,
+            friction=_attr_float(dyn, "friction", where, p) or 0.0,
+        )
+    roots = [lk for lk in links if lk not in parent_of]
+    if len(roots) != 1:
+        raise ModelError(
+            f"{p}: expected one root link, found {len(roots)} ({', '.join(roots[:5])})"
+        )
+    # A cycle would leave links unreachable from the root.
+    children: dict[str, list[str]] = {}
+    for j in joints.values():
+        children.setdefault(j.parent, []).append(j.child)
+    seen, stack = set(), [roots[0]]
+    while stack:
+        lk = stack.pop()
+        seen.add(lk)
+        stack.extend(children.get(lk, []))
+    if len(seen) != len(links):
+        raise ModelError(f"{p}: the link tree is not connected (kinematic loop?)")
+    return UrdfInfo(path=p, name=root_el.get("name", ""), root=roots[0], links=links,
+                    joints=joints)

@@ -2,15 +2,18 @@
 
 pinocchio computes one sample per call (1-7 us from Python); iacli needs the regressor
 columns of the uncertain bodies for 1e5-1e6 samples, so this module runs the recursion
-on whole arrays of samples (shape ``(T, ...)``), in body (joint) frames with spatial
-algebra (Featherstone). Results agree with ``pinocchio.rnea`` and
-``pinocchio.computeJointTorqueRegressor`` to ~1e-15 relative (tests/test_regressor.py).
+on whole arrays of samples, in body (joint) frames with spatial algebra (Featherstone).
+Results agree with ``pinocchio.rnea`` and ``pinocchio.computeJointTorqueRegressor`` to
+~1e-15 relative (tests/test_regressor.py).
 
-For a body with standard parameters ``pi`` (10,) in its joint frame, the spatial force
-it needs is ``A(v, a) @ pi``; :func:`body_matrix` builds ``A`` (T, 6, 10) with rows
-(moment, force). The backward pass propagates *channels*: columns of forces that are
-summed and projected on each joint axis. Channel 0 carries the force of the certain
-bodies; the columns of each uncertain body give its regressor block.
+Layout (component-major, so every elementary operation runs on contiguous rows of T
+samples): a vector is ``(3, T)``, a rotation ``(3, 3, T)``, a set of ``m`` spatial-force
+*channels* ``(6, m, T)`` (rows: moment, force). For a body with standard parameters ``pi``
+(10,) in its joint frame, the spatial force it needs is ``A(v, a) @ pi``;
+:func:`body_matrix` builds ``A`` as ``(6, 10, T)``. The backward pass propagates channels:
+columns of forces that are summed over subtrees and projected on each joint axis. The
+exact engine uses channel 0 for the certain bodies and 10 columns per uncertain body
+(its regressor block).
 """
 
 from __future__ import annotations
@@ -21,18 +24,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.dynamics.model import Chain
-from iacli.dynamics.spatial import skew
+from iacli.dynamics.spatial import skew, sym_from6
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass
 class Kinematics:
-    """Per-joint arrays, each a list of length n of arrays shaped ``(T, ...)``.
+    """Per-joint lists (length n) of arrays; joint-frame coordinates.
 
-    ``rot``/``pos``: pose of the joint frame in its parent frame; ``w``, ``v``: spatial
-    velocity (rad/s, m/s at the frame origin); ``dw``, ``dv``: spatial acceleration
-    (gravity included as a base acceleration ``-g``). Joint-frame coordinates.
+    ``rot`` (3, 3, T) / ``pos`` (3, T): pose of the joint frame in its parent frame
+    (rotation, m); ``w``, ``v`` (3, T): spatial velocity (rad/s; m/s at the frame origin);
+    ``dw``, ``dv`` (3, T): spatial acceleration (gravity included as base acceleration -g).
     """
 
     rot: list[FloatArray]
@@ -43,35 +46,48 @@ class Kinematics:
     dv: list[FloatArray]
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Cross product over the last axis for (T, 3) arrays (faster than np.cross)."""
-    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
-    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
-    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a x b`` for (3, ...) arrays (component-major)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
 
 
-def _rtv(r: FloatArray, x: FloatArray) -> FloatArray:
-    """``R^T x`` for R (T, 3, 3) and x (T, 3)."""
-    return np.einsum("tji,tj->ti", r, x)
+def rot_t(r: FloatArray, x: FloatArray) -> FloatArray:
+    """``R^T x`` for R (3, 3, T) and x (3, T)."""
+    return np.asarray(r[0] * x[0] + r[1] * x[1] + r[2] * x[2])
+
+
+def rot_apply(r: FloatArray, x: FloatArray) -> FloatArray:
+    """``R x`` for R (3, 3, T) and x (3, m, T)."""
+    out = np.empty(x.shape)
+    for i in range(3):
+        out[i] = r[i, 0, None] * x[0] + r[i, 1, None] * x[1] + r[i, 2, None] * x[2]
+    return out
 
 
 def joint_poses(chain: Chain, q: FloatArray) -> tuple[list[FloatArray], list[FloatArray]]:
-    """Rotation (T, 3, 3) and translation (T, 3) of each joint frame in its parent frame."""
-    t = q.shape[0]
+    """Rotation (3, 3, T) and translation (3, T) of each joint frame in its parent frame.
+
+    ``q`` is (n, T) in model order (rad or m).
+    """
+    t = q.shape[1]
     rots, poss = [], []
     for i in range(chain.n):
         u = chain.axis[i]
         r0 = chain.rot0[i]
         if chain.prismatic[i]:
-            rots.append(np.broadcast_to(r0, (t, 3, 3)))
-            poss.append(chain.pos0[i] + q[:, i : i + 1] * (r0 @ u))
+            rots.append(np.broadcast_to(r0[:, :, None], (3, 3, t)))
+            poss.append(chain.pos0[i][:, None] + (r0 @ u)[:, None] * q[i])
         else:
             k = skew(u)
             rk, rk2 = r0 @ k, r0 @ k @ k
-            s = np.sin(q[:, i])[:, None, None]
-            c1 = (1.0 - np.cos(q[:, i]))[:, None, None]
-            rots.append(r0 + s * rk + c1 * rk2)
-            poss.append(np.broadcast_to(chain.pos0[i], (t, 3)))
+            s = np.sin(q[i])
+            c1 = 1.0 - np.cos(q[i])
+            rots.append(r0[:, :, None] + rk[:, :, None] * s + rk2[:, :, None] * c1)
+            poss.append(np.broadcast_to(chain.pos0[i][:, None], (3, t)))
     return rots, poss
 
 
@@ -79,41 +95,38 @@ def forward(
     chain: Chain, q: FloatArray, qd: FloatArray | None, qdd: FloatArray, *, gravity: bool = True,
     poses: tuple[list[FloatArray], list[FloatArray]] | None = None,
 ) -> Kinematics:
-    """Forward pass. ``q``, ``qdd`` (T, n) in model order; ``qd`` (T, n) or ``None`` (= 0)."""
-    t = q.shape[0]
+    """Forward pass. ``q``, ``qdd`` (n, T) in model order; ``qd`` (n, T) or ``None`` (= 0)."""
+    t = q.shape[1]
     rots, poss = poses if poses is not None else joint_poses(chain, q)
     ws: list[FloatArray] = []
     vs: list[FloatArray] = []
     dws: list[FloatArray] = []
     dvs: list[FloatArray] = []
-    zero = np.zeros((t, 3))
-    g0 = np.broadcast_to(-chain.gravity if gravity else np.zeros(3), (t, 3))
+    g0 = np.broadcast_to((-chain.gravity if gravity else np.zeros(3))[:, None], (3, t))
     for i in range(chain.n):
         p = chain.parent[i]
         r, x = rots[i], poss[i]
-        u = chain.axis[i]
+        u = chain.axis[i][:, None]
         if p < 0:
-            wp, vp, dwp, dvp = zero, zero, zero, g0
-            w = np.zeros((t, 3))
-            v = np.zeros((t, 3))
-            dw = np.zeros((t, 3))
-            dv = _rtv(r, dvp)
+            w = np.zeros((3, t))
+            v = np.zeros((3, t))
+            dw = np.zeros((3, t))
+            dv = rot_t(r, g0)
         else:
-            wp, vp, dwp, dvp = ws[p], vs[p], dws[p], dvs[p]
-            w = _rtv(r, wp)
-            v = _rtv(r, vp + _cross(wp, x))
-            dw = _rtv(r, dwp)
-            dv = _rtv(r, dvp + _cross(dwp, x))
-        uqdd = qdd[:, i : i + 1] * u
+            w = rot_t(r, ws[p])
+            v = rot_t(r, vs[p] + cross(ws[p], x))
+            dw = rot_t(r, dws[p])
+            dv = rot_t(r, dvs[p] + cross(dws[p], x))
+        uqdd = u * qdd[i]
         if qd is not None:
-            uqd = qd[:, i : i + 1] * u
+            uqd = u * qd[i]
             if chain.prismatic[i]:
                 v = v + uqd
-                dv = dv + uqdd + _cross(w, uqd)
+                dv = dv + uqdd + cross(w, uqd)
             else:
                 w = w + uqd
-                dw = dw + uqdd + _cross(w, uqd)
-                dv = dv + _cross(v, uqd)
+                dw = dw + uqdd + cross(w, uqd)
+                dv = dv + cross(v, uqd)
         elif chain.prismatic[i]:
             dv = dv + uqdd
         else:
@@ -125,109 +138,186 @@ def forward(
     return Kinematics(rots, poss, ws, vs, dws, dvs)
 
 
-def _skew_t(x: FloatArray) -> FloatArray:
-    """(T, 3, 3) cross-product matrices of (T, 3) vectors."""
-    z = np.zeros(x.shape[0])
-    return np.stack([
-        np.stack([z, -x[:, 2], x[:, 1]], 1),
-        np.stack([x[:, 2], z, -x[:, 0]], 1),
-        np.stack([-x[:, 1], x[:, 0], z], 1),
-    ], 1)
+def body_force(pi: FloatArray, w: FloatArray, v: FloatArray, dw: FloatArray,
+               dv: FloatArray) -> FloatArray:
+    """Spatial force (6, T) = ``A(v, a) @ pi`` for one parameter vector ``pi`` (10,).
 
-
-def _l_mat(x: FloatArray) -> FloatArray:
-    """(T, 3, 6) matrix ``L(x)`` with ``I x = L(x) @ (xx, xy, yy, xz, yz, zz)``."""
-    z = np.zeros(x.shape[0])
-    a, b, c = x[:, 0], x[:, 1], x[:, 2]
-    return np.stack([
-        np.stack([a, b, z, c, z, z], 1),
-        np.stack([z, a, b, z, c, z], 1),
-        np.stack([z, z, z, a, b, c], 1),
-    ], 1)
+    moment ``= I_o dw + w x (I_o w) + (v x w - dv) x h``,
+    force ``= m (dv + w x v) + dw x h + w x (w x h)``, ``h = m c`` (module docstring).
+    """
+    m, h, io = pi[0], pi[1:4, None], sym_from6(pi[4:10])
+    out = np.empty((6, w.shape[1]))
+    out[0:3] = io @ dw + cross(w, io @ w) + cross(cross(v, w) - dv, h)
+    out[3:6] = m * (dv + cross(w, v)) + cross(dw, h) + cross(w, cross(w, h))
+    return out
 
 
 def body_matrix(w: FloatArray, v: FloatArray, dw: FloatArray, dv: FloatArray) -> FloatArray:
-    """``A`` (T, 6, 10): spatial force (moment; force) at the frame origin = ``A @ pi``.
-
-    Derived from ``f = I a + v x* I v`` with the spatial inertia written in ``pi``:
-    moment ``= I_o dw + w x I_o w + (v x w - dv) x h``, force
-    ``= m (dv + w x v) + (dw x + (w x)^2) h`` with ``h = m c``.
-    """
-    t = w.shape[0]
-    a = np.zeros((t, 6, 10))
-    sw = _skew_t(w)
-    a[:, 0:3, 1:4] = _skew_t(_cross(v, w) - dv)
-    a[:, 0:3, 4:10] = _l_mat(dw) + np.einsum("tij,tjk->tik", sw, _l_mat(w))
-    a[:, 3:6, 0] = dv + _cross(w, v)
-    a[:, 3:6, 1:4] = _skew_t(dw) + np.einsum("tij,tjk->tik", sw, sw)
+    """``A`` (6, 10, T) with ``A @ pi`` the spatial force (see :func:`body_force`)."""
+    t = w.shape[1]
+    a = np.zeros((6, 10, t))
+    e = v_w = cross(v, w) - dv
+    # moment, h columns: S(e) h
+    a[0, 2], a[0, 3] = -e[2], e[1]
+    a[1, 1], a[1, 3] = e[2], -e[0]
+    a[2, 1], a[2, 2] = -e[1], e[0]
+    del v_w
+    # moment, inertia columns: L(dw) + S(w) L(w), L(x) I6 = I x
+    wx, wy, wz = w[0], w[1], w[2]
+    ax, ay, az = dw[0], dw[1], dw[2]
+    # L(x) rows: [x, y, 0, z, 0, 0], [0, x, y, 0, z, 0], [0, 0, 0, x, y, z]
+    # S(w) L(w): row0 = wy*L2 - wz*L1, row1 = wz*L0 - wx*L2, row2 = wx*L1 - wy*L0
+    l0 = (wx, wy, 0.0, wz, 0.0, 0.0)
+    l1 = (0.0, wx, wy, 0.0, wz, 0.0)
+    l2 = (0.0, 0.0, 0.0, wx, wy, wz)
+    d0 = (ax, ay, 0.0, az, 0.0, 0.0)
+    d1 = (0.0, ax, ay, 0.0, az, 0.0)
+    d2 = (0.0, 0.0, 0.0, ax, ay, az)
+    for k in range(6):
+        a[0, 4 + k] = d0[k] + wy * l2[k] - wz * l1[k]
+        a[1, 4 + k] = d1[k] + wz * l0[k] - wx * l2[k]
+        a[2, 4 + k] = d2[k] + wx * l1[k] - wy * l0[k]
+    # force, m column
+    a[3:6, 0] = dv + cross(w, v)
+    # force, h columns: S(dw) + S(w)^2, S(w)^2 = w w^T - |w|^2 I
+    ww = wx * wx + wy * wy + wz * wz
+    a[3, 1], a[3, 2], a[3, 3] = wx * wx - ww, -az + wx * wy, ay + wx * wz
+    a[4, 1], a[4, 2], a[4, 3] = az + wy * wx, wy * wy - ww, -ax + wy * wz
+    a[5, 1], a[5, 2], a[5, 3] = -ay + wz * wx, ax + wz * wy, wz * wz - ww
     return a
 
 
-def backward(
-    chain: Chain, kin: Kinematics, own: list[FloatArray | None]
-) -> FloatArray:
+def _move_up(r: FloatArray, x: FloatArray, f: FloatArray) -> FloatArray:
+    """Spatial forces (6, m, T) of a child frame expressed in its parent frame."""
+    rn = rot_apply(r, f[0:3])
+    rf = rot_apply(r, f[3:6])
+    out = np.empty(f.shape)
+    out[0:3] = rn + cross(x[:, None, :], rf)
+    out[3:6] = rf
+    return out
+
+
+def backward(chain: Chain, kin: Kinematics, own: list[FloatArray | None]) -> FloatArray:
     """Sum forces over subtrees and project on the joint axes.
 
-    ``own[i]`` (T, 6, m) are the channels of the bodies of joint ``i`` (or ``None``);
-    returns joint-space channels (T, n, m): ``out[:, i, k] = S_i^T F_i[:, :, k]``.
+    ``own[i]`` (6, m, T): channels of the bodies of joint ``i`` (or ``None``); returns
+    joint-space channels (n, m, T): ``out[i] = S_i^T F_i``.
     """
     n = chain.n
-    shape = next(o.shape for o in own if o is not None)
-    t, _, m = shape
+    _, m, t = next(o.shape for o in own if o is not None)
     acc: list[FloatArray | None] = list(own)
-    out = np.zeros((t, n, m))
+    out = np.zeros((n, m, t))
     for i in range(n - 1, -1, -1):
         f = acc[i]
         if f is None:
             continue
         u = chain.axis[i]
-        if chain.prismatic[i]:
-            out[:, i, :] = np.einsum("k,tkm->tm", u, f[:, 3:6, :])
-        else:
-            out[:, i, :] = np.einsum("k,tkm->tm", u, f[:, 0:3, :])
+        part = f[3:6] if chain.prismatic[i] else f[0:3]
+        out[i] = u[0] * part[0] + u[1] * part[1] + u[2] * part[2]
         p = chain.parent[i]
         if p < 0:
             continue
-        r, x = kin.rot[i], kin.pos[i]
-        rn = np.einsum("tij,tjm->tim", r, f[:, 0:3, :])
-        rf = np.einsum("tij,tjm->tim", r, f[:, 3:6, :])
-        px, py, pz = x[:, 0:1], x[:, 1:2], x[:, 2:3]
-        cr = np.stack([py * rf[:, 2] - pz * rf[:, 1], pz * rf[:, 0] - px * rf[:, 2],
-                       px * rf[:, 1] - py * rf[:, 0]], axis=1)
-        moved = np.concatenate([rn + cr, rf], axis=1)
+        moved = _move_up(kin.rot[i], kin.pos[i], f)
         prev = acc[p]
         acc[p] = moved if prev is None else prev + moved
     return out
 
 
 def backward_abs(chain: Chain, kin: Kinematics, own: list[FloatArray | None]) -> FloatArray:
-    """Like :func:`backward` for one non-negative channel, with absolute values.
+    """Like :func:`backward` for one non-negative channel, in absolute values.
 
-    ``own[i]`` (T, 6) bounds ``|force|`` componentwise; every transform uses ``|R|``,
-    ``|p|`` and the projection ``|u|``. The result (T, n) bounds the magnitude of every
-    term summed into each joint torque: the scale of its rounding error.
+    ``own[i]`` (6, T) bounds ``|force|`` componentwise; every transform uses ``|R|``,
+    ``|p|`` and ``|u|``. The result (n, T) bounds the magnitude of the terms summed into
+    each joint torque: the scale of its rounding error.
     """
     n = chain.n
-    t = next(o.shape[0] for o in own if o is not None)
+    t = next(o.shape[-1] for o in own if o is not None)
     acc: list[FloatArray | None] = list(own)
-    out = np.zeros((t, n))
+    out = np.zeros((n, t))
     for i in range(n - 1, -1, -1):
         f = acc[i]
         if f is None:
             continue
         u = np.abs(chain.axis[i])
-        out[:, i] = (f[:, 3:6] if chain.prismatic[i] else f[:, 0:3]) @ u
+        part = f[3:6] if chain.prismatic[i] else f[0:3]
+        out[i] = u[0] * part[0] + u[1] * part[1] + u[2] * part[2]
         p = chain.parent[i]
         if p < 0:
             continue
         r = np.abs(kin.rot[i])
         x = np.abs(kin.pos[i])
-        rn = np.einsum("tij,tj->ti", r, f[:, 0:3])
-        rf = np.einsum("tij,tj->ti", r, f[:, 3:6])
-        cr = np.stack([x[:, 1] * rf[:, 2] + x[:, 2] * rf[:, 1],
-                       x[:, 2] * rf[:, 0] + x[:, 0] * rf[:, 2],
-                       x[:, 0] * rf[:, 1] + x[:, 1] * rf[:, 0]], axis=1)
-        moved = np.concatenate([rn + cr, rf], axis=1)
+        rn = rot_apply(r, f[0:3, None])[:, 0]
+        rf = rot_apply(r, f[3:6, None])[:, 0]
+        moved = np.empty((6, t))
+        moved[0] = rn[0] + x[1] * rf[2] + x[2] * rf[1]
+        moved[1] = rn[1] + x[2] * rf[0] + x[0] * rf[2]
+        moved[2] = rn[2] + x[0] * rf[1] + x[1] * rf[0]
+        moved[3:6] = rf
         prev = acc[p]
         acc[p] = moved if prev is None else prev + moved
+    return out
+
+
+def _cross_abs(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Componentwise bound on ``|a x b|`` from ``|a|``, ``|b|`` (non-negative inputs)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[0] = a[1] * b[2] + a[2] * b[1]
+    out[1] = a[2] * b[0] + a[0] * b[2]
+    out[2] = a[0] * b[1] + a[1] * b[0]
+    return out
+
+
+def body_force_abs(pi_abs: FloatArray, w: FloatArray, v: FloatArray, dw: FloatArray,
+                   dv: FloatArray) -> FloatArray:
+    """Componentwise bound (6, T) on the magnitudes of the terms of :func:`body_force`."""
+    m, h, io = pi_abs[0], pi_abs[1:4, None], sym_from6(pi_abs[4:10])
+    aw, av, adw, adv = np.abs(w), np.abs(v), np.abs(dw), np.abs(dv)
+    out = np.empty((6, w.shape[1]))
+    out[0:3] = io @ adw + _cross_abs(aw, io @ aw) + _cross_abs(_cross_abs(av, aw) + adv, h)
+    out[3:6] = m * (adv + _cross_abs(aw, av)) + _cross_abs(adw, h) \
+        + _cross_abs(aw, _cross_abs(aw, h))
+    return out
+
+
+def ancestor_rows(chain: Chain, kin: Kinematics, j: int, a: FloatArray) -> FloatArray:
+    """Joint-space rows of the force columns ``a`` (6, p, T) of a body fixed to joint ``j``.
+
+    Returns (n, p, T): row ``i`` is ``S_i^T X*_{i<-j} a`` for every ancestor ``i`` of ``j``
+    (``j`` included), zero elsewhere. Instead of moving the ``p`` force columns up the
+    tree, each ancestor's joint axis is moved down into frame ``j`` (one 6-vector per
+    ancestor): ``S_i^T X*_{i<-j} f = (X_{j<-i} S_i)^T f``.
+    """
+    n = chain.n
+    p_cols, t = a.shape[1], a.shape[2]
+    out = np.zeros((n, p_cols, t))
+    rot: FloatArray | None = None  # orientation of frame j in frame i, (3, 3, T)
+    pos = np.zeros((3, t))        # origin of frame j in frame i, (3, T)
+    i = j
+    while i >= 0:
+        u = chain.axis[i]
+        if rot is None:
+            w = np.broadcast_to(u[:, None], (3, t))
+            lin = np.zeros((3, t)) if not chain.prismatic[i] else w
+        else:
+            rtu = np.tensordot(u, rot, axes=(0, 0))
+            if chain.prismatic[i]:
+                w, lin = np.zeros((3, t)), rtu
+            else:
+                w = rtu
+                lin = rot_t(rot, cross(np.broadcast_to(u[:, None], (3, t)), pos))
+        if chain.prismatic[i]:
+            out[i] = lin[0] * a[3] + lin[1] * a[4] + lin[2] * a[5]
+        else:
+            row = w[0] * a[0] + w[1] * a[1] + w[2] * a[2]
+            if rot is not None:
+                row += lin[0] * a[3] + lin[1] * a[4] + lin[2] * a[5]
+            out[i] = row
+        ri, xi = kin.rot[i], kin.pos[i]
+        if rot is None:
+            rot = np.array(ri)
+            pos = np.array(xi)
+        else:
+            pos = xi + rot_apply(ri, pos[:, None])[:, 0]
+            rot = np.stack([rot_apply(ri, rot[:, c][:, None])[:, 0] for c in range(3)], 1)
+        i = chain.parent[i]
     return out

@@ -1,0 +1,62 @@
+"""iacli: guaranteed torque envelopes for robots with uncertain dynamics.
+
+Library API (the command line is a thin layer over it)::
+
+    from iacli import load_config, torque_envelope
+    cfg = load_config("configs/lwa4p_payload.yaml")
+    env = torque_envelope(cfg, q, qd, qdd, method="exact")   # q, qd, qdd: (T, n)
+    env.lower, env.upper, env.nominal                        # (T, n), N·m
+
+Heavy modules (numpy, pinocchio) are imported on first use, so ``import iacli`` and
+``iacli --help`` stay fast.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from iacli.errors import ConfigError, IacliError, InputShapeError, ModelError, TrajectoryError
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ConfigError",
+    "Envelope",
+    "IacliError",
+    "InputShapeError",
+    "ModelError",
+    "RobotModel",
+    "Trajectory",
+    "TrajectoryError",
+    "__version__",
+    "build_model",
+    "load_config",
+    "read_trajectory_csv",
+    "torque_envelope",
+]
+
+_LAZY = {
+    "load_config": "iacli.config",
+    "Config": "iacli.config",
+    "torque_envelope": "iacli.dynamics.envelope",
+    "Envelope": "iacli.dynamics.envelope",
+    "build_model": "iacli.dynamics.model",
+    "RobotModel": "iacli.dynamics.model",
+    "read_trajectory_csv": "iacli.trajectory",
+    "Trajectory": "iacli.trajectory",
+}
+
+if TYPE_CHECKING:
+    from iacli.config import Config, load_config
+    from iacli.dynamics.envelope import Envelope, torque_envelope
+    from iacli.dynamics.model import RobotModel, build_model
+    from iacli.trajectory import Trajectory, read_trajectory_csv
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'iacli' has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(mod), name)

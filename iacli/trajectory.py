@@ -1,0 +1,126 @@
+"""Trajectories: the sample CSV layout shared by every command, and polynomial motions.
+
+CSV layout (documented in docs/trajectory-csv.md): a column ``time`` (s), then for each
+configured joint ``<joint>/position`` (rad or m), ``<joint>/velocity`` (rad/s or m/s) and
+``<joint>/acceleration`` (rad/s^2 or m/s^2). Extra columns are ignored; missing ones are
+an error naming them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from iacli.errors import TrajectoryError
+
+FloatArray = NDArray[np.float64]
+QUANTITIES = ("position", "velocity", "acceleration")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A sampled motion: ``time`` (T,) s; ``q``, ``qd``, ``qdd`` (T, n) in ``joints`` order."""
+
+    time: FloatArray
+    q: FloatArray
+    qd: FloatArray
+    qdd: FloatArray
+    joints: tuple[str, ...]
+
+    @property
+    def duration(self) -> float:
+        return float(self.time[-1] - self.time[0]) if len(self.time) else 0.0
+
+
+def columns(joints: Sequence[str]) -> list[str]:
+    """Column names of the layout, in order."""
+    return ["time"] + [f"{j}/{k}" for j in joints for k in QUANTITIES]
+
+
+def read_trajectory_csv(path: str | Path, joints: Sequence[str]) -> Trajectory:
+    """Read a trajectory CSV; raise :class:`TrajectoryError` naming the file and column."""
+    import pandas as pd
+
+    p = Path(path)
+    try:
+        df = pd.read_csv(p)
+    except FileNotFoundError:
+        raise TrajectoryError(f"{p}: trajectory file not found") from None
+    except pd.errors.EmptyDataError:
+        raise TrajectoryError(f"{p}: the file is empty") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, OSError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise TrajectoryError(f"{p}: not a readable CSV file ({first})") from None
+    need = columns(joints)
+    missing = [c for c in need if c not in df.columns]
+    if missing:
+        shown = ", ".join(missing[:4]) + (f" and {len(missing) - 4} more" if len(missing) > 4
+                                          else "")
+        raise TrajectoryError(f"{p}: missing column(s) {shown}")
+    if len(df) == 0:
+        raise TrajectoryError(f"{p}: no samples (only a header)")
+    data = {}
+    for c in need:
+        col = pd.to_numeric(df[c], errors="coerce")
+        bad = col.isna() & df[c].notna()
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            raise TrajectoryError(f"{p}: column {c!r}, row {row + 2}: not a number "
+                                  f"({df[c].iloc[row]!r})")
+        arr = col.to_numpy(dtype=np.float64)
+        if not np.all(np.isfinite(arr)):
+            row = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise TrajectoryError(f"{p}: column {c!r}, row {row + 2}: missing or non-finite")
+        data[c] = arr
+    t = data["time"]
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        row = int(np.flatnonzero(dt <= 0)[0]) + 1
+        raise TrajectoryError(f"{p}: column 'time', row {row + 2}: time must increase "
+                              f"strictly ({t[row - 1]:g} then {t[row]:g})")
+
+    def block(kind: str) -> FloatArray:
+        return np.stack([data[f"{j}/{kind}"] for j in joints], axis=1)
+
+    return Trajectory(t, block("position"), block("velocity"), block("acceleration"),
+                      tuple(joints))
+
+
+def trajectory_frame(traj: Trajectory) -> object:
+    """The trajectory as a pandas DataFrame in the CSV layout."""
+    import pandas as pd
+
+    cols: dict[str, FloatArray] = {"time": traj.time}
+    for k, j in enumerate(traj.joints):
+        cols[f"{j}/position"] = traj.q[:, k]
+        cols[f"{j}/velocity"] = traj.qd[:, k]
+        cols[f"{j}/acceleration"] = traj.qdd[:, k]
+    return pd.DataFrame(cols)
+
+
+def quintic(
+    q0: ArrayLike, qf: ArrayLike, duration: float, samples: int, joints: Sequence[str]
+) -> Trajectory:
+    """Rest-to-rest quintic from ``q0`` to ``qf`` (n,) in ``duration`` s, ``samples`` points.
+
+    ``q(t) = q0 + (qf - q0) (10 s^3 - 15 s^4 + 6 s^5)``, ``s = t / duration``: zero
+    velocity and acceleration at both ends.
+    """
+    a0 = np.asarray(q0, dtype=np.float64)
+    af = np.asarray(qf, dtype=np.float64)
+    if a0.shape != (len(joints),) or af.shape != (len(joints),):
+        raise TrajectoryError(f"quintic: q0 and qf need {len(joints)} values")
+    if not duration > 0 or samples < 2:
+        raise TrajectoryError("quintic: duration must be > 0 and samples >= 2")
+    t = np.linspace(0.0, duration, samples)
+    s = t / duration
+    d = af - a0
+    pos = 10 * s**3 - 15 * s**4 + 6 * s**5
+    vel = (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
+    acc = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
+    return Trajectory(t, a0 + np.outer(pos, d), np.outer(vel, d), np.outer(acc, d),
+                      tuple(joints))

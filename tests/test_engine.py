@@ -271,7 +271,7 @@ def test_exact_bounds_are_attained(tmp_path: Path, name: str, interval_qdd: bool
         hi = qdd[t] + (rng.uniform(0, 0.5, n) if interval_qdd else 0.0)
         lo_e, hi_e = lo + jb.accel_error[:, 0], hi + jb.accel_error[:, 1]
         env = torque_envelope(model, q[t][None, model.perm], qd[t][None, model.perm],
-                              (lo[None, model.perm], hi[None, model.perm]))
+                              (lo[None, model.perm], hi[None, model.perm]), qdd_tol=0.0)
         bound_up = to_model_order(model, env.upper)[0]
         bound_lo = to_model_order(model, env.lower)[0]
         for w in exact_witnesses(model, q[t], qd[t], lo_e, hi_e):
@@ -290,3 +290,25 @@ def test_exact_bounds_are_attained(tmp_path: Path, name: str, interval_qdd: bool
             bound = bound_up[i] if w.upper else bound_lo[i]
             worst = max(worst, abs(tau - w.value), abs(tau - bound))
     assert worst < 1e-8, worst
+
+
+@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect", "chain"])
+def test_interval_qdd_tolerance(tmp_path: Path, name: str) -> None:
+    """Default interval-qdd bounds: never inside the exact ones, at most 1 % of the width
+    outside them; rows reported exact are exact."""
+    from iacli.dynamics.exact import exact_bounds
+
+    model = build_model(load_config(_configs(tmp_path)[name]))
+    rng = np.random.default_rng(13)
+    q, qd, qdd = (a.T for a in random_motion(rng, 300, model.n, qd_zero_frac=0.1))
+    lo = qdd - rng.uniform(0, 0.5, qdd.shape)
+    hi = qdd + rng.uniform(0, 0.5, qdd.shape)
+    exact = exact_bounds(model, q, qd, lo, hi, qdd_tol=0.0)
+    tol = exact_bounds(model, q, qd, lo, hi, qdd_tol=0.01)
+    width = exact.upper - exact.lower
+    gap_up = (tol.upper - exact.upper) / width
+    gap_lo = (exact.lower - tol.lower) / width
+    assert gap_up.min() >= -1e-12 and gap_lo.min() >= -1e-12
+    assert max(gap_up.max(), gap_lo.max()) <= 0.01 * (1 + 1e-9)
+    assert np.allclose(tol.upper[tol.exact_rows], exact.upper[tol.exact_rows], rtol=0,
+                       atol=1e-9)

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from iacli.config import Config
+from iacli.dynamics.exact import QDD_TOL, exact_bounds
 from iacli.dynamics.interval import IArray, down, idiv_pos, up
 from iacli.dynamics.model import RobotModel, build_model
 from iacli.errors import InputShapeError
@@ -71,6 +72,7 @@ def torque_envelope(
     method: Method = "exact",
     unit: Unit = "torque",
     *,
+    qdd_tol: float | None = None,
     chunk: int = CHUNK,
 ) -> Envelope:
     """Guaranteed torque (or current) envelope of a sampled motion.
@@ -90,6 +92,12 @@ def torque_envelope(
         interval Newton-Euler, an over-approximation).
     unit:
         ``"torque"`` or ``"current"`` (divides by ``motors.torque_per_amp``).
+    qdd_tol:
+        ``exact`` with an interval qdd: a bound may be a proven over-approximation by at
+        most this fraction of the envelope width (default 0.01) where enumerating the
+        acceleration vertices would be costly; 0 makes every bound exact.
+    chunk:
+        Samples per block of work (memory stays bounded).
     """
     model = cfg if isinstance(cfg, RobotModel) else build_model(cfg)
     n = model.n
@@ -121,9 +129,8 @@ def torque_envelope(
     for s in range(0, t, chunk):
         e = min(t, s + chunk)
         if method == "exact":
-            from iacli.dynamics.exact import exact_bounds
-
-            r = exact_bounds(model, qm[s:e].T, qdm[s:e].T, lo_m[s:e].T, hi_m[s:e].T)
+            r = exact_bounds(model, qm[s:e].T, qdm[s:e].T, lo_m[s:e].T, hi_m[s:e].T,
+                             qdd_tol=QDD_TOL if qdd_tol is None else qdd_tol)
             lower[s:e], upper[s:e], nominal[s:e] = r.lower.T, r.upper.T, r.nominal.T
         else:
             from iacli.dynamics.ianea import ianea_bounds

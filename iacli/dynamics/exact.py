@@ -20,7 +20,10 @@ extremes add:
 Interval acceleration (eq. 20): the regressor is affine in qdd, the upper bound is a
 maximum of affine functions of qdd, hence convex, so its maximum over the qdd box is at
 one of the ``2^k`` vertices (``k`` joints with an uncertain qdd); likewise the lower bound.
-All vertices are evaluated: the result is exact, not an over-approximation.
+Where ``d tau_i / d qdd_j`` keeps one sign over the whole parameter box (its exact range is
+computed like a torque), that coordinate of the optimal vertex is known; only the
+coordinates with an ambiguous sign are enumerated, per sample and joint. The result is
+exact, not an over-approximation.
 
 Floating point: the bounds are computed in round-to-nearest and then widened by
 ``gamma_K * S`` (Higham's a-priori forward error bound, :func:`error_budget_k`), where
@@ -42,6 +45,10 @@ from iacli.dynamics.interval import gamma, widen
 from iacli.dynamics.model import BodyBox, JointBox, RobotModel
 
 FloatArray = NDArray[np.float64]
+
+
+QDD_TOL = 0.01
+"""Default relative gap (of the envelope width) allowed for interval-qdd bounds."""
 
 
 def error_budget_k(n: int) -> int:
@@ -144,6 +151,82 @@ def _solve_nd(
     return [np.where(ok, x, 0.0) for x in xs], np.asarray(ok)
 
 
+@dataclass(frozen=True)
+class QuadPlan:
+    """Precomputed KKT patterns of ``max_c g(c)`` over one COM box.
+
+    For a pattern (each coordinate at ``lo``, at ``hi`` or free), the restriction of ``g``
+    to the free coordinates ``F`` is ``c_F^T Q_FF c_F + b_F . c_F + C`` whose coefficients
+    are *linear* in the regressor row ``y``. ``weights`` (P, 10) stacks them for every
+    pattern, so one matrix product gives all coefficients for N rows at once.
+    ``patterns`` lists (free coordinates, first weight row).
+    """
+
+    lo: FloatArray
+    hi: FloatArray
+    weights: FloatArray
+    patterns: tuple[tuple[tuple[int, ...], int], ...]
+
+
+def _pattern_coeffs(y: FloatArray, fset: list[int], cfix: dict[int, float]) -> list[float]:
+    q = _quad_q(y[4:10, None])[:, :, 0]
+    bset = sorted(cfix)
+    cb = np.array([cfix[b] for b in bset])
+    const = y[0] + sum(y[1 + b] * cfix[b] for b in bset) + float(cb @ q[np.ix_(bset, bset)] @ cb
+                                                               if bset else 0.0)
+    lin = [y[1 + f] + 2.0 * sum(q[f, b] * cfix[b] for b in bset) for f in fset]
+    quad = [q[a, b] for ia, a in enumerate(fset) for b in fset[ia:]]
+    return [float(const), *map(float, lin), *map(float, quad)]
+
+
+def quad_plan(lo: FloatArray, hi: FloatArray) -> QuadPlan:
+    """Build the :class:`QuadPlan` of the box ``[lo, hi]`` (3,)."""
+    free = [k for k in range(3) if hi[k] > lo[k]]
+    choices = [("lo", "hi", "free") if k in free else ("lo",) for k in range(3)]
+    rows: list[list[float]] = []
+    pats = []
+    for pattern in itertools.product(*choices):
+        fset = [k for k in range(3) if pattern[k] == "free"]
+        cfix = {k: float(lo[k] if pattern[k] == "lo" else hi[k])
+                for k in range(3) if pattern[k] != "free"}
+        start = len(rows)
+        cols = [_pattern_coeffs(e, fset, cfix) for e in np.eye(10)]
+        rows.extend(np.array(cols).T.tolist())
+        pats.append((tuple(fset), start))
+    return QuadPlan(np.asarray(lo, float), np.asarray(hi, float), np.array(rows), tuple(pats))
+
+
+def plan_max(plan: QuadPlan, coef: FloatArray) -> FloatArray:
+    """``max_c g(c)`` (N,) from the stacked coefficients ``coef = plan.weights @ y`` (P, N).
+
+    Vertices are evaluated directly; a pattern with free coordinates contributes its
+    stationary point when ``Q_FF`` is negative definite and the point lies in the box.
+    """
+    best = np.full(coef.shape[1], -np.inf)
+    lo, hi = plan.lo, plan.hi
+    for fset, r in plan.patterns:
+        f = len(fset)
+        const = coef[r]
+        if f == 0:
+            best = np.maximum(best, const)
+            continue
+        b = [coef[r + 1 + k] for k in range(f)]
+        qrow = iter(coef[r + 1 + f + k] for k in range(f * (f + 1) // 2))
+        a: list[list[FloatArray]] = [[np.empty(0)] * f for _ in range(f)]
+        for i in range(f):
+            for j in range(i, f):
+                a[i][j] = a[j][i] = next(qrow)
+        # stationary point: 2 Q_FF c = -b
+        sol, ok = _solve_nd(a, [-0.5 * bi for bi in b])
+        inside = ok
+        val = const
+        for k, (fk, x) in enumerate(zip(fset, sol)):
+            inside = inside & (x >= lo[fk]) & (x <= hi[fk])
+            val = val + 0.5 * b[k] * x
+        best = np.where(inside, np.maximum(best, val), best)
+    return best
+
+
 # --------------------------------------------------------------------------- bodies
 
 
@@ -160,11 +243,18 @@ class BodyExtremes:
 
 def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False) -> BodyExtremes:
     """Exact max and min of ``y . pi_L(m, c, I_c)`` over the body's box; ``y`` (10, N)."""
-    ym, yh, yi = y[0], y[1:4], y[4:10]
-    q = _quad_q(yi)
+    yi = y[4:10]
     lo, hi = body.com[:, 0], body.com[:, 1]
-    gmax, cmax = box_max_quadratic(ym, yh, q, lo, hi)
-    gmin_neg, cmin = box_max_quadratic(-ym, -yh, -q, lo, hi)
+    if want_args:
+        ym, yh = y[0], y[1:4]
+        q = _quad_q(yi)
+        gmax, cmax = box_max_quadratic(ym, yh, q, lo, hi)
+        gmin_neg, cmin = box_max_quadratic(-ym, -yh, -q, lo, hi)
+    else:
+        plan = _plan_of(body)
+        coef = plan.weights @ y
+        gmax = plan_max(plan, coef)
+        gmin_neg = plan_max(plan, -coef)
     gmin = -gmin_neg
     m_lo, m_hi = body.mass.lo, body.mass.hi
     up_mc = np.maximum(m_hi * gmax, m_lo * gmax)
@@ -197,6 +287,17 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False) -> Body
         out.args_upper = (mu, cmax, iu)
         out.args_lower = (ml, cmin, il)
     return out
+
+
+_PLANS: dict[tuple[float, ...], QuadPlan] = {}
+
+
+def _plan_of(body: BodyBox) -> QuadPlan:
+    key = tuple(body.com.ravel().tolist())
+    plan = _PLANS.get(key)
+    if plan is None:
+        plan = _PLANS[key] = quad_plan(body.com[:, 0], body.com[:, 1])
+    return plan
 
 
 def pi_absmax(body: BodyBox) -> FloatArray:
@@ -263,12 +364,21 @@ class ExactResult:
     vertex_upper: NDArray[np.int64]
     vertex_lower: NDArray[np.int64]
     qdd_joints: list[int]
+    exact_rows: NDArray[np.bool_]
+    """(n, T) True where both bounds are exact (False: proven within ``qdd_tol`` of the
+    width from the exact bound; the vertex codes then give the attained value)."""
 
 
 def exact_bounds(
-    model: RobotModel, q: FloatArray, qd: FloatArray, qdd_lo: FloatArray, qdd_hi: FloatArray
+    model: RobotModel, q: FloatArray, qd: FloatArray, qdd_lo: FloatArray, qdd_hi: FloatArray,
+    qdd_tol: float = QDD_TOL,
 ) -> ExactResult:
-    """Exact envelope; arrays (n, T) in model order (q rad/m, qd rad/s, qdd rad/s^2)."""
+    """Exact envelope; arrays (n, T) in model order (q rad/m, qd rad/s, qdd rad/s^2).
+
+    With an interval qdd, a bound is exact, or (where the vertex search would be costly)
+    an upper bound proven to exceed the exact one by at most ``qdd_tol`` times the
+    envelope width; ``qdd_tol=0`` always enumerates (see :func:`_interval_qdd`).
+    """
     chain = model.chain
     n = model.n
     t = q.shape[1]
@@ -304,51 +414,20 @@ def exact_bounds(
     scale += np.max(np.abs(jb.rotor), axis=1)[:, None] * qdd_absmax
     scale += terms.velocity_terms_abs(jb, qd)
 
-    best_up = np.full((n, t), -np.inf)
-    best_lo = np.full((n, t), np.inf)
-    v_up = np.zeros((n, t), dtype=np.int64)
-    v_lo = np.zeros((n, t), dtype=np.int64)
-    rest = center.rest.copy()
-    ys = [y.copy() for y in center.ys]
-    kq = len(qdd_joints)
-    signs = -np.ones(kq)
-    # start at the all-lower vertex, then walk a Gray code (one flip per step)
-    for k, dj in enumerate(derivs):
-        r = qr[qdd_joints[k]]
-        rest -= r * dj.rest
-        for bi in range(nb):
-            ys[bi] -= r * dj.ys[bi]
-    code = 0
-    for step in range(2**kq):
-        if step > 0:
-            flip = (step & -step).bit_length() - 1
-            signs[flip] = -signs[flip]
-            code ^= 1 << flip
-            r = 2.0 * signs[flip] * qr[qdd_joints[flip]]
-            rest += r * derivs[flip].rest
-            for bi in range(nb):
-                ys[bi] += r * derivs[flip].ys[bi]
-        qv = qc.copy()
-        for k in range(kq):
-            j = qdd_joints[k]
-            qv[j] += signs[k] * qr[j]
-        rot_lo = np.minimum(jb.rotor[:, 0:1] * qv, jb.rotor[:, 1:2] * qv)
-        rot_hi = np.maximum(jb.rotor[:, 0:1] * qv, jb.rotor[:, 1:2] * qv)
-        up = rest + rot_hi
-        lo = rest + rot_lo
+    if kq := len(qdd_joints):
+        best_lo, best_up, v_lo, v_up, exact_rows = _interval_qdd(
+            model, center, derivs, qdd_joints, qc, qr, qdd_tol)
+    else:
+        rot_lo = np.minimum(jb.rotor[:, 0:1] * qc, jb.rotor[:, 1:2] * qc)
+        rot_hi = np.maximum(jb.rotor[:, 0:1] * qc, jb.rotor[:, 1:2] * qc)
+        best_up, best_lo = center.rest + rot_hi, center.rest + rot_lo
         for bi, b in enumerate(bodies):
-            ex = body_extremes(b, _flat(ys[bi]))
-            up = up + ex.upper.reshape(n, t)
-            lo = lo + ex.lower.reshape(n, t)
-        if kq == 0:
-            best_up, best_lo = up, lo
-            break
-        better = up > best_up
-        best_up = np.where(better, up, best_up)
-        v_up = np.where(better, code, v_up)
-        better = lo < best_lo
-        best_lo = np.where(better, lo, best_lo)
-        v_lo = np.where(better, code, v_lo)
+            ex = body_extremes(b, _flat(center.ys[bi]))
+            best_up = best_up + ex.upper.reshape(n, t)
+            best_lo = best_lo + ex.lower.reshape(n, t)
+        v_up = v_lo = np.zeros((n, t), dtype=np.int64)
+        exact_rows = np.ones((n, t), dtype=bool)
+    del kq
 
     vel_lo, vel_hi = terms.velocity_terms_float(jb, qd)
     margin = gamma(error_budget_k(n)) * scale
@@ -361,7 +440,170 @@ def exact_bounds(
     nominal += JointBox.nominal(jb.rotor)[:, None] * qc + terms.velocity_terms_nominal(jb, qd)
     # the nominal is a point of the box: keep it inside the (rounded) bounds
     nominal = np.clip(nominal, lower, upper)
-    return ExactResult(lower, upper, nominal, v_up, v_lo, qdd_joints)
+    return ExactResult(lower, upper, nominal, v_up, v_lo, qdd_joints, exact_rows)
+
+
+def _interval_qdd(
+    model: RobotModel, center: _Channels, derivs: list[_Channels], qdd_joints: list[int],
+    qc: FloatArray, qr: FloatArray, tol: float,
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """Extremes of the rigid-body + rotor torque over the parameter box and the qdd box.
+
+    ``tau_i(theta, qdd) = tau_i(theta, qc) + sum_j (qdd_j - qc_j) M_ij(theta)``. For every
+    (joint, sample) row:
+
+    1. ``M_ij`` ranges over the box are computed exactly (like torques), giving the sound
+       relaxation ``U = max_theta tau_i(theta, qc) + sum_j r_j max_theta |M_ij(theta)|``;
+    2. the exact maximum at one vertex (signs of ``M_ij`` at the nominal parameters) is an
+       attained value ``A <= exact <= U``;
+    3. rows with ``U - A <= tol * width`` keep ``U`` (sound, within ``tol``); the others
+       get the exact maximum over all ``2^k`` vertices (convexity, module docstring).
+
+    Returns lower, upper (n, T), the attaining vertex codes (valid on exact rows) and the
+    mask of rows whose bounds are exact.
+    """
+    bodies = model.uncertain_bodies
+    jb = model.joint_box
+    n, t = center.rest.shape
+    kq = len(qdd_joints)
+
+    def rotor_at(qdd_diag: FloatArray) -> tuple[FloatArray, FloatArray]:
+        a, b = jb.rotor[:, 0:1] * qdd_diag, jb.rotor[:, 1:2] * qdd_diag
+        return np.minimum(a, b), np.maximum(a, b)
+
+    def extremes(rest: FloatArray, ys: list[FloatArray], qdd_diag: FloatArray
+                 ) -> tuple[FloatArray, FloatArray]:
+        r_lo, r_hi = rotor_at(qdd_diag)
+        up, lo = rest + r_hi, rest + r_lo
+        for bi, b in enumerate(bodies):
+            ex = body_extremes(b, _flat(ys[bi]))
+            up = up + ex.upper.reshape(n, t)
+            lo = lo + ex.lower.reshape(n, t)
+        return lo, up
+
+    # ranges of M_ij over the box; where the sign is fixed the optimal qdd_j is known
+    spread = np.zeros((n, t))
+    fixed: list[FloatArray] = []
+    guess: list[FloatArray] = []
+    for j, dj in zip(qdd_joints, derivs):
+        d_lo, d_hi = extremes(dj.rest, dj.ys, np.zeros((n, t)))
+        d_lo[j] += jb.rotor[j, 0]
+        d_hi[j] += jb.rotor[j, 1]
+        sign = np.where(d_lo >= 0, 1.0, np.where(d_hi <= 0, -1.0, 0.0))
+        fixed.append(sign)
+        spread += np.where(sign == 0, qr[j] * np.maximum(np.abs(d_lo), np.abs(d_hi)), 0.0)
+        nom = dj.rest.copy()
+        for bi, b in enumerate(bodies):
+            nom += np.einsum("ipt,p->it", dj.ys[bi], b.pi_link(b.mass_nom, b.com_nom,
+                                                               b.ic_nom))
+        nom[j] += 0.5 * (jb.rotor[j, 0] + jb.rotor[j, 1])
+        guess.append(np.where(sign != 0, sign, np.where(nom >= 0, 1.0, -1.0)))
+
+    def at_vertex(signs: list[FloatArray]) -> tuple[FloatArray, list[FloatArray], FloatArray]:
+        """Per-row vertex (signs (n, T) per qdd joint, 0 = centre): channels there."""
+        rest = center.rest.copy()
+        ys = [y.copy() for y in center.ys]
+        diag = qc.copy()
+        for k, (j, dj) in enumerate(zip(qdd_joints, derivs)):
+            step = signs[k] * qr[j]
+            rest += step * dj.rest
+            for bi in range(len(bodies)):
+                ys[bi] += step[:, None, :] * dj.ys[bi]
+            diag[j] += step[j]
+        return rest, ys, diag
+
+    # relaxation: exact over the fixed-sign coordinates, |M| bound over the ambiguous ones
+    relax_up = extremes(*at_vertex(fixed))[1] + spread
+    relax_lo = extremes(*at_vertex([-f for f in fixed]))[0] - spread
+    # attained values at one full vertex (ambiguous signs from the nominal parameters)
+    a_up = extremes(*at_vertex(guess))[1]
+    a_lo = extremes(*at_vertex([-g for g in guess]))[0]
+    width = relax_up - relax_lo
+    ok_up = relax_up - a_up <= tol * width
+    ok_lo = a_lo - relax_lo <= tol * width
+    best_up, best_lo = relax_up.copy(), relax_lo.copy()
+    # vertex codes of the attained values (exact where the relaxation is tight)
+    v_up = np.zeros((n, t), dtype=np.int64)
+    v_lo = np.zeros((n, t), dtype=np.int64)
+    for k, g in enumerate(guess):
+        v_up |= (g > 0).astype(np.int64) << k
+        v_lo |= (g < 0).astype(np.int64) << k
+    for is_up, ok in ((True, ok_up), (False, ok_lo)):
+        rows = np.flatnonzero(~ok.ravel())
+        if rows.size == 0:
+            continue
+        val, code = _enumerate_rows(model, center, derivs, qdd_joints, qc, qr,
+                                    [f.ravel()[rows] for f in fixed], rows, is_up)
+        (best_up if is_up else best_lo).ravel()[rows] = val
+        (v_up if is_up else v_lo).ravel()[rows] = code
+    exact_rows = (~ok_up | (relax_up - a_up <= 0)) & (~ok_lo | (a_lo - relax_lo <= 0))
+    return best_lo, best_up, v_lo, v_up, exact_rows
+
+
+def _enumerate_rows(
+    model: RobotModel, center: _Channels, derivs: list[_Channels], qdd_joints: list[int],
+    qc: FloatArray, qr: FloatArray, fixed: list[FloatArray], rows: NDArray[np.int64],
+    upper: bool,
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Exact extreme for the flattened (joint, sample) ``rows``: the coordinates whose sign
+    is fixed (``fixed[k]`` = +-1, upper-bound orientation) are set, the ambiguous ones
+    (0) enumerated (``2^a`` vertices for a row with ``a`` of them). Returns the extreme and
+    the vertex code (bit k: qdd joint k at its upper end)."""
+    bodies = model.uncertain_bodies
+    jb = model.joint_box
+    n, t = center.rest.shape
+    kq = len(qdd_joints)
+    joint_of = rows // t
+    sample_of = rows % t
+
+    def take(a: FloatArray) -> FloatArray:  # (n, T) -> rows
+        return np.asarray(a.ravel()[rows])
+
+    def take_y(y: FloatArray) -> FloatArray:  # (n, 10, T) -> (10, rows)
+        return np.asarray(y[joint_of, :, sample_of].T)
+
+    amb = np.stack([f == 0 for f in fixed]) if kq else np.zeros((0, rows.size), bool)
+    rank = np.cumsum(amb, axis=0) - 1
+    n_amb = amb.sum(axis=0)
+    orient = 1.0 if upper else -1.0
+    rest_c = take(center.rest)
+    ys_c = [take_y(y) for y in center.ys]
+    d_rest = [take(d.rest) for d in derivs]
+    d_ys = [[take_y(y) for y in d.ys] for d in derivs]
+    r = [qr[j][sample_of] for j in qdd_joints]
+    own = np.full(rows.size, -1)
+    for k, j in enumerate(qdd_joints):
+        own[joint_of == j] = k
+    qc_own = qc[joint_of, sample_of]
+    rot_lo, rot_hi = jb.rotor[joint_of, 0], jb.rotor[joint_of, 1]
+    best = np.full(rows.size, -np.inf if upper else np.inf)
+    best_code = np.zeros(rows.size, dtype=np.int64)
+    for combo in range(2 ** int(n_amb.max(initial=0))):
+        sel = np.flatnonzero((combo >> n_amb) == 0)
+        if sel.size == 0:
+            continue
+        rest = rest_c[sel].copy()
+        ys = [y[:, sel].copy() for y in ys_c]
+        diag = qc_own[sel].copy()
+        code = np.zeros(sel.size, dtype=np.int64)
+        for k in range(kq):
+            bit = ((combo >> np.maximum(rank[k, sel], 0)) & 1) * 2.0 - 1.0
+            s_k = np.where(amb[k, sel], bit, orient * fixed[k][sel])
+            step = s_k * r[k][sel]
+            rest += step * d_rest[k][sel]
+            for bi in range(len(bodies)):
+                ys[bi] += step * d_ys[k][bi][:, sel]
+            diag += np.where(own[sel] == k, step, 0.0)
+            code |= (s_k > 0).astype(np.int64) << k
+        a, b = rot_lo[sel] * diag, rot_hi[sel] * diag
+        val = rest + (np.maximum(a, b) if upper else np.minimum(a, b))
+        for bi, body in enumerate(bodies):
+            ex = body_extremes(body, ys[bi])
+            val = val + (ex.upper if upper else ex.lower)
+        better = val > best[sel] if upper else val < best[sel]
+        best[sel] = np.where(better, val, best[sel])
+        best_code[sel] = np.where(better, code, best_code[sel])
+    return best, best_code
 
 
 @dataclass(frozen=True)
@@ -393,7 +635,7 @@ def exact_witnesses(
     n = model.n
     jb = model.joint_box
     col = (lambda a: np.asarray(a, dtype=float)[:, None])
-    res = exact_bounds(model, col(q), col(qd), col(qdd_lo), col(qdd_hi))
+    res = exact_bounds(model, col(q), col(qd), col(qdd_lo), col(qdd_hi), qdd_tol=0.0)
     out = []
     qc = 0.5 * (qdd_lo + qdd_hi)
     qr = 0.5 * (qdd_hi - qdd_lo)

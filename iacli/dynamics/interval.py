@@ -46,6 +46,9 @@ class IArray:
     """
 
     __slots__ = ("hi", "lo")
+    # make ``ndarray op IArray`` defer to our reflected operators instead of building an
+    # object array elementwise
+    __array_ufunc__ = None
 
     def __init__(self, lo: FloatArray | float, hi: FloatArray | float | None = None) -> None:
         lo_a = np.asarray(lo, dtype=np.float64)

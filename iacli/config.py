@@ -12,6 +12,7 @@ named; a *value* is a number (exact) or ``[lo, hi]`` (an interval). Errors are r
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +22,9 @@ import yaml
 
 from iacli.dynamics.urdf import UrdfInfo, read_urdf
 from iacli.errors import ConfigError, ModelError
+
+_FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)$")
+"""Numbers in exponent form without a dot, which YAML 1.1 loads as strings."""
 
 INERTIA_KEYS = ("ixx", "ixy", "iyy", "ixz", "iyz", "izz")
 """Order of inertia entries everywhere in iacli (pinocchio's dynamic-parameter order)."""
@@ -171,14 +175,21 @@ class _Ctx:
         return out
 
     def number(self, obj: Any, key: str) -> float:
+        if isinstance(obj, str) and _FLOAT_RE.match(obj.strip()):
+            obj = float(obj)  # YAML 1.1 reads 1e-3 (no dot) as a string
         if isinstance(obj, bool) or not isinstance(obj, (int, float)):
             raise self.fail(key, f"expected a number, got {obj!r}")
-        v = float(obj)
+        try:
+            v = float(obj)
+        except OverflowError:
+            raise self.fail(key, f"must be finite, got {obj!r}") from None
         if not math.isfinite(v):
             raise self.fail(key, f"must be finite, got {obj!r}")
         return v
 
     def interval(self, obj: Any, key: str) -> Interval:
+        if isinstance(obj, str) and _FLOAT_RE.match(obj.strip()):
+            obj = float(obj)
         if isinstance(obj, (list, tuple)):
             if len(obj) != 2:
                 raise self.fail(key, f"expected a number or [lo, hi], got a list of {len(obj)}")
@@ -332,8 +343,10 @@ def parse_config(data: Any, path: Path) -> Config:
     ctx = _Ctx(path)
     top = ctx.mapping(data, "", TOP_KEYS)
     robot = ctx.mapping(top.get("robot"), "robot", ("urdf", "joints", "locked", "gravity"))
-    if "urdf" not in robot or not isinstance(robot["urdf"], str):
+    if "urdf" not in robot:
         raise ctx.fail("robot.urdf", "missing (path to the URDF, relative to this file)")
+    if not isinstance(robot["urdf"], str):
+        raise ctx.fail("robot.urdf", f"expected a file path, got {robot['urdf']!r}")
     urdf_path = (path.parent / robot["urdf"]).resolve()
     try:
         info = read_urdf(urdf_path)
@@ -345,6 +358,8 @@ def parse_config(data: Any, path: Path) -> Config:
         if not isinstance(jl, list) or not jl:
             raise ctx.fail("robot.joints", "expected a non-empty list of joint names")
         for i, j in enumerate(jl):
+            if not isinstance(j, str):
+                raise ctx.fail(f"robot.joints[{i}]", f"expected a joint name, got {j!r}")
             if j not in info.joints:
                 raise ctx.fail(f"robot.joints[{i}]", f"unknown joint {j!r} (not in "
                                f"{info.path.name})")
@@ -367,6 +382,9 @@ def parse_config(data: Any, path: Path) -> Config:
     for j in locked_map:
         if j not in info.joints:
             raise ctx.fail(f"robot.locked.{j}", f"unknown joint {j!r}")
+        if j not in movable:
+            raise ctx.fail(f"robot.locked.{j}", f"joint {j!r} is {info.joints[j].type}, "
+                           "not movable: nothing to lock")
         if j in joints:
             raise ctx.fail(f"robot.locked.{j}", "joint is actuated (listed in robot.joints)")
     g = robot.get("gravity", [0.0, 0.0, -9.81])
@@ -450,6 +468,10 @@ def load_config(path: str | Path) -> Config:
         raise ConfigError(f"{p}: cannot read config ({exc})") from None
     try:
         data = yaml.safe_load(text)
+    except yaml.reader.ReaderError as exc:
+        line = text[: exc.position].count("\n") + 1
+        raise ConfigError(f"{p}: line {line}: invalid YAML: {exc.reason} "
+                          f"(character {exc.character!r})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""

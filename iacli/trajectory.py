@@ -8,6 +8,8 @@ an error naming them.
 
 from __future__ import annotations
 
+import csv
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +49,12 @@ def read_trajectory_csv(path: str | Path, joints: Sequence[str]) -> Trajectory:
 
     p = Path(path)
     try:
-        df = pd.read_csv(p)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", pd.errors.ParserWarning)
+            # index_col=False: rows longer than the header must not become an index
+            df = pd.read_csv(p, index_col=False)
+        if any(issubclass(w.category, pd.errors.ParserWarning) for w in caught):
+            raise TrajectoryError(f"{p}: {_ragged_row(p)}")
     except FileNotFoundError:
         raise TrajectoryError(f"{p}: trajectory file not found") from None
     except pd.errors.EmptyDataError:
@@ -56,6 +63,10 @@ def read_trajectory_csv(path: str | Path, joints: Sequence[str]) -> Trajectory:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise TrajectoryError(f"{p}: not a readable CSV file ({first})") from None
     need = columns(joints)
+    header = _header(p)
+    dup = sorted({c for c in header if header.count(c) > 1 and c in need})
+    if dup:
+        raise TrajectoryError(f"{p}: column(s) {', '.join(dup)} appear more than once")
     missing = [c for c in need if c not in df.columns]
     if missing:
         shown = ", ".join(missing[:4]) + (f" and {len(missing) - 4} more" if len(missing) > 4
@@ -124,3 +135,20 @@ def quintic(
     acc = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
     return Trajectory(t, a0 + np.outer(pos, d), np.outer(vel, d), np.outer(acc, d),
                       tuple(joints))
+
+
+def _header(p: Path) -> list[str]:
+    with p.open(newline="", encoding="utf-8", errors="replace") as fh:
+        return next(csv.reader(fh), [])
+
+
+def _ragged_row(p: Path) -> str:
+    """Describe the first data row whose field count differs from the header's."""
+    with p.open(newline="", encoding="utf-8", errors="replace") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, [])
+        for k, row in enumerate(reader):
+            if row and len(row) != len(header):
+                return (f"row {k + 2}: {len(row)} fields, the header has {len(header)} "
+                        "(trailing comma or missing column name?)")
+    return "rows and header have different numbers of fields"

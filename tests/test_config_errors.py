@@ -532,9 +532,6 @@ def test_bounds_unit_current_without_torque_per_amp(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- known gaps
 
 
-@pytest.mark.xfail(strict=True, reason="robot.joints entry that is not a string (a list) "
-                   "reaches `j not in info.joints` and raises TypeError: unhashable type: "
-                   "'list' (traceback, exit 1)")
 def test_robot_joints_entry_not_a_string(tmp_path: Path) -> None:
     data = base_config()
     data["robot"]["joints"] = [["arm_1_joint", "arm_2_joint"]]
@@ -544,9 +541,6 @@ def test_robot_joints_entry_not_a_string(tmp_path: Path) -> None:
     assert line.startswith(f"{PREFIX}{path}: robot.joints[0]: ")
 
 
-@pytest.mark.xfail(strict=True, reason="an integer too large for a float (e.g. 10**400) "
-                   "raises OverflowError in _Ctx.number (traceback, exit 1) instead of "
-                   "'must be finite'")
 def test_integer_too_large_for_a_float(tmp_path: Path) -> None:
     data = base_config()
     data["friction"]["viscous"]["arm_1_joint"] = 10**400
@@ -556,9 +550,31 @@ def test_integer_too_large_for_a_float(tmp_path: Path) -> None:
     assert line.startswith(f"{PREFIX}{path}: friction.viscous.arm_1_joint: ")
 
 
-@pytest.mark.xfail(strict=True, reason="a non-printable character (yaml ReaderError, which "
-                   "has no problem_mark/problem) gives '<file>: invalid YAML' with no line "
-                   "and no reason")
 def test_yaml_non_printable_character_names_the_line(tmp_path: Path) -> None:
     path = write_text(tmp_path, f"robot:\n  urdf: {URDF}\n  gravity: [0, 0, \x07-9.81]\n")
     check_config_error(path, re.compile(re.escape(f"{path}: line 3: ") + r"\S.*"))
+
+
+def test_exponent_without_dot_is_a_number(tmp_path: Path) -> None:
+    """YAML 1.1 loads 1e-3 as a string; iacli reads it as the number users meant."""
+    from iacli.config import load_config
+
+    data = base_config()
+    data["friction"]["viscous"]["arm_1_joint"] = "1e-3"
+    cfg = load_config(write_yaml(tmp_path, data))
+    assert cfg.terms.viscous[0].lo == 1e-3
+
+
+def test_urdf_not_a_string(tmp_path: Path) -> None:
+    data = base_config()
+    data["robot"]["urdf"] = 42
+    path = write_yaml(tmp_path, data)
+    check_config_error(path, f"{path}: robot.urdf: expected a file path, got 42")
+
+
+def test_locking_a_fixed_joint(tmp_path: Path) -> None:
+    data = base_config()
+    data["robot"]["locked"] = {"arm_tool0_joint": 0.0}
+    path = write_yaml(tmp_path, data)
+    check_config_error(path, f"{path}: robot.locked.arm_tool0_joint: joint 'arm_tool0_joint' "
+                             "is fixed, not movable: nothing to lock")

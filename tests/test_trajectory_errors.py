@@ -294,10 +294,6 @@ def test_time_decreasing_names_row(config: Path, tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- known gaps
 
 
-@pytest.mark.xfail(strict=True, reason="data rows with one field more than the header make "
-                   "pandas use the first column as an implicit index: every column shifts "
-                   "left by one (time <- arm_1_joint/position, ...) and bounds exits 0 with "
-                   "wrong results")
 def test_every_row_one_field_longer_than_header(config: Path, tmp_path: Path) -> None:
     lines = csv_text(rows()).splitlines()
     lines[1:] = [ln + ",0.5" for ln in lines[1:]]
@@ -307,10 +303,6 @@ def test_every_row_one_field_longer_than_header(config: Path, tmp_path: Path) ->
     assert re.search(r"\b(row|line) 2\b", line), line
 
 
-@pytest.mark.xfail(strict=True, reason="a trailing comma on every data row (not on the "
-                   "header) shifts the columns (implicit index) and is reported as "
-                   "\"column 'arm_6_joint/acceleration', row 2: missing or non-finite\", "
-                   "blaming a cell that is present")
 def test_trailing_comma_on_data_rows(config: Path, tmp_path: Path) -> None:
     lines = csv_text(rows()).splitlines()
     lines[1:] = [ln + "," for ln in lines[1:]]
@@ -323,3 +315,12 @@ def test_trailing_comma_on_data_rows(config: Path, tmp_path: Path) -> None:
     line = error_line(result)
     assert "arm_6_joint/acceleration" not in line, line
     assert re.search(r"\b(row|line) 2\b", line), line
+
+
+def test_duplicate_required_column(config: Path, tmp_path: Path) -> None:
+    lines = csv_text(rows()).splitlines()
+    head = lines[0].split(",")
+    lines = [ln + "," + ln.split(",")[1] for ln in lines]
+    lines[0] = ",".join(head) + "," + head[1]
+    traj = write(tmp_path, "\n".join(lines) + "\n")
+    check_csv_error(config, traj, f"{traj}: column(s) {head[1]} appear more than once")

@@ -26,6 +26,7 @@ from iacli.dynamics import terms
 from iacli.dynamics.exact import error_budget_k, pi_absmax
 from iacli.dynamics.interval import IArray, gamma, isum, stack, widen
 from iacli.dynamics.model import BodyBox, JointBox, RobotModel
+from iacli.dynamics.spatial import sym_from6
 
 FloatArray = NDArray[np.float64]
 Val = IArray | FloatArray
@@ -33,15 +34,25 @@ Val = IArray | FloatArray
 
 @dataclass(frozen=True)
 class _SubBody:
-    """A body in its joint frame: interval mass (kg), COM (3, 1) m, inertia about the COM
-    as a 3x3 nested list of (1,) interval arrays (kg·m^2)."""
+    """A body in its joint frame: mass (kg), COM (3, 1) m, inertia about the COM as a 3x3
+    nested list of (1,) arrays (kg·m^2); intervals for uncertain bodies, points (plain
+    arrays, so the recursion does point arithmetic for them) for certain ones."""
 
-    mass: IArray
-    com: IArray
-    inertia: list[list[IArray]]
+    mass: Val
+    com: tuple[Val, Val, Val]
+    inertia: list[list[Val]]
+
+
+def _point_body(b: BodyBox) -> _SubBody:
+    c = b.rot @ b.com_nom + b.pos
+    ic = b.rot @ sym_from6(b.ic_nom) @ b.rot.T
+    return _SubBody(np.array([b.mass_nom]), (c[0:1], c[1:2], c[2:3]),
+                    [[np.array([ic[i, j]]) for j in range(3)] for i in range(3)])
 
 
 def _sub_body(b: BodyBox) -> _SubBody:
+    if not b.uncertain:
+        return _point_body(b)
     mass = IArray(np.array([b.mass.lo]), np.array([b.mass.hi]))
     com_l = IArray(b.com[:, 0:1], b.com[:, 1:2])
     if b.ic_box is None:
@@ -59,14 +70,14 @@ def _sub_body(b: BodyBox) -> _SubBody:
 
     if np.allclose(b.rot, np.eye(3), atol=0.0) and not np.any(b.pos):
         com = com_l
-        inertia = [[ent[e(i, j)] for j in range(3)] for i in range(3)]
+        inertia: list[list[Val]] = [[ent[e(i, j)] for j in range(3)] for i in range(3)]
     else:
         r = b.rot
         rows = [isum([com_l[k] * r[i, k] for k in range(3)]) + b.pos[i] for i in range(3)]
         com = stack([x[0] for x in rows], axis=0)[:, None]
-        inertia = []
+        inertia: list[list[Val]] = []
         for i in range(3):
-            row = []
+            row: list[Val] = []
             for j in range(3):
                 coef = np.zeros(6)
                 for k in range(3):
@@ -74,7 +85,7 @@ def _sub_body(b: BodyBox) -> _SubBody:
                         coef[e(k, lidx)] += r[i, k] * r[j, lidx]
                 row.append(isum([ent[q] * coef[q] for q in range(6)]))
             inertia.append(row)
-    return _SubBody(mass, com, inertia)
+    return _SubBody(mass, (com[0], com[1], com[2]), inertia)
 
 
 def _mul(a: Val, b: Val) -> Val:
@@ -101,35 +112,40 @@ def _sub(a: Val, b: Val) -> Val:
     return np.asarray(a - b)
 
 
-def _comp(a: Val, k: int) -> Val:
-    return a[k]
+Vec = tuple[Val, Val, Val]
 
 
-def _vec(parts: list[Val]) -> Val:
-    if any(isinstance(p, IArray) for p in parts):
-        ips = [p if isinstance(p, IArray) else IArray.point(p) for p in parts]
-        return stack(ips, axis=0)
-    return np.stack([np.asarray(p) for p in parts], axis=0)
+def _v(a: FloatArray) -> Vec:
+    """Components of a (3, T) point array."""
+    return (a[0], a[1], a[2])
 
 
-def _cross(a: Val, b: Val) -> Val:
-    ax, ay, az = _comp(a, 0), _comp(a, 1), _comp(a, 2)
-    bx, by, bz = _comp(b, 0), _comp(b, 1), _comp(b, 2)
-    return _vec([_sub(_mul(ay, bz), _mul(az, by)), _sub(_mul(az, bx), _mul(ax, bz)),
-                 _sub(_mul(ax, by), _mul(ay, bx))])
+def _vadd(a: Vec, b: Vec) -> Vec:
+    return (_add(a[0], b[0]), _add(a[1], b[1]), _add(a[2], b[2]))
 
 
-def _matvec(m: list[list[Val]] | FloatArray, x: Val, transpose: bool = False) -> Val:
+def _cross(a: Vec, b: Vec) -> Vec:
+    ax, ay, az = a
+    bx, by, bz = b
+    return (_sub(_mul(ay, bz), _mul(az, by)), _sub(_mul(az, bx), _mul(ax, bz)),
+            _sub(_mul(ax, by), _mul(ay, bx)))
+
+
+def _matvec(m: list[list[Val]] | FloatArray, x: Vec, transpose: bool = False) -> Vec:
     rows = []
     for i in range(3):
         acc: Val | None = None
         for k in range(3):
             mik = m[k][i] if transpose else m[i][k]
-            term = _mul(mik, _comp(x, k))
+            term = _mul(mik, x[k])
             acc = term if acc is None else _add(acc, term)
         assert acc is not None
         rows.append(acc)
-    return _vec(rows)
+    return (rows[0], rows[1], rows[2])
+
+
+def _scale(x: Vec, a: Val) -> Vec:
+    return (_mul(x[0], a), _mul(x[1], a), _mul(x[2], a))
 
 
 def ianea_bounds(
@@ -147,67 +163,74 @@ def ianea_bounds(
     for b in model.bodies:
         subs[b.joint].append(_sub_body(b))
 
-    w: list[FloatArray] = []
-    dw: list[Val] = []
-    dv: list[Val] = []
+    w: list[Vec] = []
+    dw: list[Vec] = []
+    dv: list[Vec] = []
     g0 = np.broadcast_to(-chain.gravity[:, None], (3, t))
     for i in range(n):
         p = chain.parent[i]
         r, x = rots[i], poss[i]
-        u = chain.axis[i][:, None]
+        u = chain.axis[i]
         qdd_i = qdd[i]
         if p < 0:
             wi = np.zeros((3, t))
-            dwi: Val = np.zeros((3, t))
-            dvi: Val = rg.rot_t(r, g0)
+            dwi: Vec = _v(np.zeros((3, t)))
+            dvi: Vec = _v(rg.rot_t(r, g0))
         else:
             wp = w[p]
-            wi = rg.rot_t(r, wp)
+            wpa = np.stack([np.asarray(c) for c in wp])
+            wi = rg.rot_t(r, wpa)
             dwp = dw[p]
-            lin = _add(_add(dv[p], _cross(dwp, x)), rg.cross(wp, rg.cross(wp, x)))
+            xv = _v(x)
+            lin = _vadd(_vadd(dv[p], _cross(dwp, xv)), _v(rg.cross(wpa, rg.cross(wpa, x))))
             dwi = _matvec(r, dwp, transpose=True)
             dvi = _matvec(r, lin, transpose=True)
-        uqd = u * qd[i]
-        uqdd = _mul(qdd_i[None] if isinstance(qdd_i, IArray) else qdd_i[None], u)
+        uqd = u[:, None] * qd[i]
+        uqdd: Vec = (_mul(qdd_i, u[0]), _mul(qdd_i, u[1]), _mul(qdd_i, u[2]))
         if chain.prismatic[i]:
-            dvi = _add(_add(dvi, rg.cross(2.0 * wi, uqd)), uqdd)
+            dvi = _vadd(_vadd(dvi, _v(rg.cross(2.0 * wi, uqd))), uqdd)
         else:
-            dwi = _add(_add(dwi, rg.cross(wi, uqd)), uqdd)
+            dwi = _vadd(_vadd(dwi, _v(rg.cross(wi, uqd))), uqdd)
             wi = wi + uqd
-        w.append(wi)
+        w.append(_v(wi))
         dw.append(dwi)
         dv.append(dvi)
 
-    f_acc: list[Val | None] = [None] * n
-    n_acc: list[Val | None] = [None] * n
+    f_acc: list[Vec | None] = [None] * n
+    n_acc: list[Vec | None] = [None] * n
     tau_lo = np.zeros((n, t))
     tau_hi = np.zeros((n, t))
     for i in range(n - 1, -1, -1):
-        fi: Val | None = f_acc[i]
-        ni: Val | None = n_acc[i]
+        fi: Vec | None = f_acc[i]
+        ni: Vec | None = n_acc[i]
         for sb in subs[i]:
-            dvc = _add(_add(dv[i], _cross(dw[i], sb.com)), _cross(w[i], _cross(w[i], sb.com)))
-            fb = _mul(sb.mass, dvc)
-            iw = _matvec(sb.inertia, w[i])  # type: ignore[arg-type]
-            nb = _add(_add(_matvec(sb.inertia, dw[i]), _cross(w[i], iw)),  # type: ignore[arg-type]
-                      _cross(sb.com, fb))
-            fi = fb if fi is None else _add(fi, fb)
-            ni = nb if ni is None else _add(ni, nb)
+            com: Vec = (sb.com[0], sb.com[1], sb.com[2])
+            dvc = _vadd(_vadd(dv[i], _cross(dw[i], com)), _cross(w[i], _cross(w[i], com)))
+            fb = _scale(dvc, sb.mass)
+            iw = _matvec(sb.inertia, w[i])
+            nb = _vadd(_vadd(_matvec(sb.inertia, dw[i]), _cross(w[i], iw)), _cross(com, fb))
+            fi = fb if fi is None else _vadd(fi, fb)
+            ni = nb if ni is None else _vadd(ni, nb)
         if fi is None or ni is None:
             continue
         u = chain.axis[i]
         part = fi if chain.prismatic[i] else ni
-        tau = _add(_add(_mul(_comp(part, 0), u[0]), _mul(_comp(part, 1), u[1])),
-                   _mul(_comp(part, 2), u[2]))
+        tau: Val | None = None
+        for k in range(3):
+            if u[k] != 0.0:
+                term = _mul(part[k], u[k])
+                tau = term if tau is None else _add(tau, term)
+        assert tau is not None
         ti = tau if isinstance(tau, IArray) else IArray.point(tau)
         tau_lo[i], tau_hi[i] = ti.lo, ti.hi
         p = chain.parent[i]
         if p >= 0:
             r, x = rots[i], poss[i]
             rf = _matvec(r, fi)
-            rn = _add(_matvec(r, ni), _cross(x, rf))
-            f_acc[p] = rf if f_acc[p] is None else _add(f_acc[p], rf)  # type: ignore[arg-type]
-            n_acc[p] = rn if n_acc[p] is None else _add(n_acc[p], rn)  # type: ignore[arg-type]
+            rn = _vadd(_matvec(r, ni), _cross(_v(x), rf))
+            fp, np_ = f_acc[p], n_acc[p]
+            f_acc[p] = rf if fp is None else _vadd(fp, rf)
+            n_acc[p] = rn if np_ is None else _vadd(np_, rn)
 
     # joint terms: rotor inertia (interval x interval), friction, disturbance
     rotor = IArray(jb.rotor[:, 0:1], jb.rotor[:, 1:2]) * (

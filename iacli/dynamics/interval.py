@@ -1,10 +1,10 @@
 """Outward-rounded interval arithmetic on numpy arrays (inf-sup representation).
 
 numpy computes in round-to-nearest. Every primitive here computes the endpoint
-expressions in floating point and then moves each endpoint one ulp outward with
-``np.nextafter``. For a single operation ``x op y`` (IEEE 754, correctly rounded) the
-exact real result lies within half an ulp of the computed one, so one ulp outward
-encloses it: the returned interval always contains the exact set
+expressions in floating point and then moves each endpoint at least one ulp outward
+(:func:`down`, :func:`up`). For a single operation ``x op y`` (IEEE 754, correctly
+rounded) the exact real result lies within half an ulp of the computed one, so one ulp
+outward encloses it: the returned interval always contains the exact set
 ``{x op y : x in [x], y in [y]}`` (checked against exact rationals in
 ``tests/test_interval.py``).
 
@@ -28,14 +28,31 @@ _NINF = -np.inf
 _PINF = np.inf
 
 
+# Rump, Zimmermann, Boldo, Melquiond, "Computing predecessor and successor in rounding to
+# nearest", BIT 49 (2009), Alg. 2: in binary64 round-to-nearest, with phi = u (1 + 2u) and
+# eta the smallest subnormal, fl(x + fl(fl(phi |x|) + eta)) >= succ(x) and
+# fl(x - fl(fl(phi |x|) + eta)) <= pred(x). Four vectorised operations instead of
+# np.nextafter, which is a per-element libm call ~8x slower here.
+_PHI = 2.0**-53 + 2.0**-105
+_ETA = 2.0**-1074
+
+
 def down(x: FloatArray) -> FloatArray:
-    """Next float below ``x`` (elementwise): an outward step for a lower bound."""
-    return np.nextafter(x, _NINF)
+    """A float <= the predecessor of ``x`` (elementwise): an outward step for a lower bound.
+
+    An overflowed ``+inf`` (``inf - inf`` is NaN) becomes ``-inf``: sound, if useless.
+    """
+    with np.errstate(invalid="ignore"):
+        return np.fmax(x - (np.abs(x) * _PHI + _ETA), -np.inf)
 
 
 def up(x: FloatArray) -> FloatArray:
-    """Next float above ``x`` (elementwise): an outward step for an upper bound."""
-    return np.nextafter(x, _PINF)
+    """A float >= the successor of ``x`` (elementwise): an outward step for an upper bound.
+
+    An overflowed ``-inf`` becomes ``+inf``.
+    """
+    with np.errstate(invalid="ignore"):
+        return np.fmin(x + (np.abs(x) * _PHI + _ETA), np.inf)
 
 
 class IArray:

@@ -83,18 +83,21 @@ def main() -> None:
         envs[label] = holder["env"]
         print(f"{label:<52}{dt:8.2f} us/sample   {dt / base:6.2f} x rnea loop")
 
-    print("\nwidth ratio ianea / exact per joint (mean, max):")
+    print("\nwidth ratio ianea / exact per joint: mean (over samples), median, max; samples")
+    print("where the exact width is below 1e-6 of that joint's largest exact width are")
+    print("left out of mean/median/max (IANEA's width there is pure over-estimation):")
     for tag in ("point qdd (lwa4p_payload)", "interval qdd +-0.2 (lwa4p_detect)"):
         ex = envs[f"exact, {tag}"]
         ia = envs[f"ianea, {tag}"]
         w_ex = ex.upper - ex.lower  # type: ignore[attr-defined]
         w_ia = ia.upper - ia.lower  # type: ignore[attr-defined]
-        ok = w_ex > 1e-9
-        ratio = np.where(ok, w_ia / np.where(ok, w_ex, 1.0), np.nan)
-        cells = "  ".join(f"{np.nanmean(ratio[:, k]):5.2f}/{np.nanmax(ratio[:, k]):6.2f}"
-                          for k in range(n))
-        print(f"  {tag:<36}{cells}")
-    print("  (joints " + ", ".join(payload.config.joints) + ")")
+        print(f"  {tag}")
+        for k, joint in enumerate(payload.config.joints):
+            ok = w_ex[:, k] > 1e-6 * w_ex[:, k].max()
+            r = w_ia[ok, k] / w_ex[ok, k]
+            print(f"    {joint:<14} mean {r.mean():8.2f}  median {np.median(r):6.2f}  "
+                  f"max {r.max():9.2f}   (mean widths: exact {w_ex[:, k].mean():7.3f}, "
+                  f"ianea {w_ia[:, k].mean():7.3f} N·m; {int((~ok).sum())} left out)")
 
 
 if __name__ == "__main__":

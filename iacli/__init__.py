@@ -20,6 +20,7 @@ from iacli.errors import ConfigError, IacliError, InputShapeError, ModelError, T
 __version__ = "0.1.0"
 
 __all__ = [
+    "Config",
     "ConfigError",
     "Envelope",
     "IacliError",

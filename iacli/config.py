@@ -15,11 +15,13 @@ import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from iacli.dynamics.interval import exact_down, exact_up
 from iacli.dynamics.urdf import UrdfInfo, read_urdf
 from iacli.errors import ConfigError, ModelError
 
@@ -236,11 +238,11 @@ def _joint_map(
                 raise ctx.fail(k, f"joint {name!r} is not actuated (not in robot.joints)")
             raise ctx.fail(k, f"unknown joint {name!r} (not in {info.path.name})")
         out[joints.index(name)] = ctx.interval(val, k)
-    missing = [j for j, v in zip(joints, out) if v is None]
+    missing = [j for j, v in zip(joints, out, strict=False) if v is None]
     if missing:
         raise ctx.fail(key, f"no value for joint(s) {', '.join(missing)} (add them or `all:`)")
     result = tuple(v for v in out if v is not None)
-    for j, iv in zip(joints, result):
+    for j, iv in zip(joints, result, strict=False):
         if positive and iv.lo <= 0:
             raise ctx.fail(_join(key, j), f"must be > 0, got {iv}")
         if nonneg:
@@ -258,7 +260,7 @@ def _inertia_entries(
     ctx: _Ctx, m: dict[str, Any], key: str, default: tuple[float, ...]
 ) -> tuple[Interval, ...]:
     out = []
-    for k, d in zip(INERTIA_KEYS, default):
+    for k, d in zip(INERTIA_KEYS, default, strict=False):
         out.append(ctx.interval(m.get(k, d), _join(key, k)))
     return tuple(out)
 
@@ -286,7 +288,9 @@ def _link_uncertainty(
             raise ctx.fail(mkey, "expected a number, [lo, hi] or {scale: ...}")
         s = _nonneg(ctx, ctx.interval(mm["scale"], _join(mkey, "scale")),
                     _join(mkey, "scale"), "scale must be >= 0")
-        mass = Interval(s.lo * urdf_mass, s.hi * urdf_mass)
+        # outward: the derived endpoints must not shrink the declared box
+        mass = Interval(exact_down(Fraction(s.lo) * Fraction(urdf_mass)),
+                        exact_up(Fraction(s.hi) * Fraction(urdf_mass)))
     else:
         mass = ctx.interval(m["mass"], mkey)
     _nonneg(ctx, mass, mkey, "negative mass")
@@ -404,7 +408,7 @@ def parse_config(data: Any, path: Path) -> Config:
     torque_lim = jmap(limits_m.get("torque"), "limits.torque", None)
     current_lim = jmap(limits_m.get("current"), "limits.current", None)
     for name, lim in (("torque", torque_lim), ("current", current_lim)):
-        for j, iv in zip(joints, lim or ()):
+        for j, iv in zip(joints, lim or (), strict=False):
             if not iv.lo < iv.hi:
                 raise ctx.fail(f"limits.{name}.{j}", f"expected [lower, upper] with lower < "
                                f"upper, got {iv}")

@@ -69,6 +69,7 @@ def config_summary(model: RobotModel) -> str:
                                                      jb.coulomb_extra, jb.band,
                                                      jb.disturbance, jb.accel_error)
                   for i in range(model.n))
-    lines.append(f"box: {n_unc} uncertain body parameters (mass, COM, inertia), {n_joint} uncertain joint "
-                 f"terms; {len(model.bodies) - len(unc)} of {len(names)} bodies nominal")
+    lines.append(f"box: {n_unc} uncertain body parameters (mass, COM, inertia), {n_joint} "
+                 f"uncertain joint terms; {len(model.bodies) - len(unc)} of {len(names)} "
+                 "bodies nominal")
     return "\n".join(lines)

@@ -22,13 +22,16 @@ maximum of affine functions of qdd, hence convex, so its maximum over the qdd bo
 one of the ``2^k`` vertices (``k`` joints with an uncertain qdd); likewise the lower bound.
 Where ``d tau_i / d qdd_j`` keeps one sign over the whole parameter box (its exact range is
 computed like a torque), that coordinate of the optimal vertex is known; only the
-coordinates with an ambiguous sign are enumerated, per sample and joint. The result is
-exact, not an over-approximation.
+coordinates with an ambiguous sign are enumerated, per sample and joint. Enumeration is
+skipped where a sound relaxation (the ambiguous ``|M_ij|`` bounded separately) is proven
+within ``qdd_tol`` (default 1 %) of the envelope width from an attained value; with
+``qdd_tol=0`` every bound is exact. :func:`_interval_qdd` has the details.
 
 Floating point: the bounds are computed in round-to-nearest and then widened by
 ``gamma_K * S`` (Higham's a-priori forward error bound, :func:`error_budget_k`), where
 ``S`` bounds the magnitude of every term summed into the torque, plus one ulp
-(docs/method.md states the bound and how it is checked).
+(docs/method.md states the bound and how it is checked). Box endpoints derived at load
+time (URDF COM + offset, scale x URDF mass) are rounded outward.
 """
 
 from __future__ import annotations
@@ -104,7 +107,7 @@ def box_max_quadratic(
             rhs = [-0.5 * yh[f] - sum((q[f, b] * c[b] for b in bset), np.zeros(n))
                    for f in fset]
             sol, valid = _solve_nd([[q[a, b] for b in fset] for a in fset], rhs)
-            for f, x in zip(fset, sol):
+            for f, x in zip(fset, sol, strict=False):
                 c[f] = np.clip(x, lo[f], hi[f])
             val = np.where(valid, _gval(ym, yh, q, c), -np.inf)
         else:
@@ -220,7 +223,7 @@ def plan_max(plan: QuadPlan, coef: FloatArray) -> FloatArray:
         sol, ok = _solve_nd(a, [-0.5 * bi for bi in b])
         inside = ok
         val = const
-        for k, (fk, x) in enumerate(zip(fset, sol)):
+        for k, (fk, x) in enumerate(zip(fset, sol, strict=False)):
             inside = inside & (x >= lo[fk]) & (x <= hi[fk])
             val = val + 0.5 * b[k] * x
         best = np.where(inside, np.maximum(best, val), best)
@@ -403,7 +406,7 @@ def exact_bounds(
     # magnitude of everything summed (rounding-error scale), a bound for every vertex
     scale = center.abs_rest.copy()
     ys_abs = [np.abs(y) for y in center.ys]
-    for k, dj in zip(qdd_joints, derivs):
+    for k, dj in zip(qdd_joints, derivs, strict=False):
         rk = qr[k]
         scale += rk * dj.abs_rest
         for bi in range(nb):
@@ -465,7 +468,7 @@ def _interval_qdd(
     bodies = model.uncertain_bodies
     jb = model.joint_box
     n, t = center.rest.shape
-    kq = len(qdd_joints)
+    len(qdd_joints)
 
     def rotor_at(qdd_diag: FloatArray) -> tuple[FloatArray, FloatArray]:
         a, b = jb.rotor[:, 0:1] * qdd_diag, jb.rotor[:, 1:2] * qdd_diag
@@ -485,7 +488,7 @@ def _interval_qdd(
     spread = np.zeros((n, t))
     fixed: list[FloatArray] = []
     guess: list[FloatArray] = []
-    for j, dj in zip(qdd_joints, derivs):
+    for j, dj in zip(qdd_joints, derivs, strict=False):
         d_lo, d_hi = extremes(dj.rest, dj.ys, np.zeros((n, t)))
         d_lo[j] += jb.rotor[j, 0]
         d_hi[j] += jb.rotor[j, 1]
@@ -504,7 +507,7 @@ def _interval_qdd(
         rest = center.rest.copy()
         ys = [y.copy() for y in center.ys]
         diag = qc.copy()
-        for k, (j, dj) in enumerate(zip(qdd_joints, derivs)):
+        for k, (j, dj) in enumerate(zip(qdd_joints, derivs, strict=False)):
             step = signs[k] * qr[j]
             rest += step * dj.rest
             for bi in range(len(bodies)):
@@ -551,7 +554,7 @@ def _enumerate_rows(
     the vertex code (bit k: qdd joint k at its upper end)."""
     bodies = model.uncertain_bodies
     jb = model.joint_box
-    n, t = center.rest.shape
+    _n, t = center.rest.shape
     kq = len(qdd_joints)
     joint_of = rows // t
     sample_of = rows % t
@@ -634,7 +637,9 @@ def exact_witnesses(
     joint's upper and lower exact bound (2 n witnesses, upper bounds first)."""
     n = model.n
     jb = model.joint_box
-    col = (lambda a: np.asarray(a, dtype=float)[:, None])
+    def col(a: FloatArray) -> FloatArray:
+        return np.asarray(a, dtype=float)[:, None]
+
     res = exact_bounds(model, col(q), col(qd), col(qdd_lo), col(qdd_hi), qdd_tol=0.0)
     out = []
     qc = 0.5 * (qdd_lo + qdd_hi)

@@ -68,14 +68,15 @@ def _sub_body(b: BodyBox) -> _SubBody:
     def e(i: int, j: int) -> int:
         return idx[(min(i, j), max(i, j))]
 
+    inertia: list[list[Val]]
     if np.allclose(b.rot, np.eye(3), atol=0.0) and not np.any(b.pos):
         com = com_l
-        inertia: list[list[Val]] = [[ent[e(i, j)] for j in range(3)] for i in range(3)]
+        inertia = [[ent[e(i, j)] for j in range(3)] for i in range(3)]
     else:
         r = b.rot
         rows = [isum([com_l[k] * r[i, k] for k in range(3)]) + b.pos[i] for i in range(3)]
         com = stack([x[0] for x in rows], axis=0)[:, None]
-        inertia: list[list[Val]] = []
+        inertia = []
         for i in range(3):
             row: list[Val] = []
             for j in range(3):

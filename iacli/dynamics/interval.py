@@ -16,7 +16,8 @@ stored with their components on the last axis (shape ``(..., 3)``).
 
 from __future__ import annotations
 
-from typing import Union
+from fractions import Fraction
+from typing import Any, Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,8 +91,8 @@ class IArray:
     def rad(self) -> FloatArray:
         return 0.5 * (self.hi - self.lo)
 
-    def __getitem__(self, key: object) -> IArray:
-        return IArray(self.lo[key], self.hi[key])  # type: ignore[index]
+    def __getitem__(self, key: Any) -> IArray:
+        return IArray(self.lo[key], self.hi[key])
 
     def __neg__(self) -> IArray:
         return IArray(-self.hi, -self.lo)
@@ -217,3 +218,15 @@ def gamma(k: int) -> float:
 def widen(lo: FloatArray, hi: FloatArray, margin: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Move ``lo`` down and ``hi`` up by ``margin`` (>= 0), with outward rounding."""
     return down(lo - margin), up(hi + margin)
+
+
+def exact_down(x: Fraction) -> float:
+    """Largest float <= the rational ``x`` (for box endpoints derived at load time)."""
+    f = float(x)
+    return f if Fraction(f) <= x else float(np.nextafter(f, -np.inf))
+
+
+def exact_up(x: Fraction) -> float:
+    """Smallest float >= the rational ``x``."""
+    f = float(x)
+    return f if Fraction(f) >= x else float(np.nextafter(f, np.inf))

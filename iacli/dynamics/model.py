@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from iacli.config import Config, Interval
+from iacli.dynamics.interval import exact_down, exact_up
 from iacli.dynamics.spatial import barycentric_to_pi, six_from_sym, transform_matrix
 from iacli.errors import ModelError
 
@@ -92,7 +94,10 @@ class BodyBox:
 
 @dataclass(frozen=True)
 class JointBox:
-    """Per-joint terms as (n, 2) lo/hi arrays in model order (see :class:`~iacli.config.JointTerms`)."""
+    """Per-joint terms as (n, 2) lo/hi arrays in model order.
+
+    Units as in :class:`~iacli.config.JointTerms`.
+    """
 
     rotor: FloatArray
     viscous: FloatArray
@@ -180,7 +185,6 @@ def _lh(ivs: tuple[Interval, ...], perm: NDArray[np.int64]) -> FloatArray:
 def build_model(cfg: Config) -> RobotModel:
     """Load the URDF with pinocchio and build the :class:`RobotModel` of ``cfg``."""
     pin = _import_pinocchio()
-    info = cfg.urdf_info
     try:
         full = pin.buildModelFromUrdf(str(cfg.robot.urdf))
     except (RuntimeError, ValueError) as exc:
@@ -283,9 +287,12 @@ def _bodies(cfg: Config, model: Any, pin: Any) -> list[BodyBox]:
                                np.stack([com0, com0], 1), Interval(1.0, 1.0), ic0, None,
                                mass0, com0, ic0, uncertain=False))
             continue
-        com = np.array([[com0[k] + lu.com_offset[k].lo, com0[k] + lu.com_offset[k].hi]
+        # URDF COM + offset, rounded outward so the box is never smaller than declared
+        com = np.array([[exact_down(Fraction(com0[k]) + Fraction(lu.com_offset[k].lo)),
+                         exact_up(Fraction(com0[k]) + Fraction(lu.com_offset[k].hi))]
                         for k in range(3)])
-        com_nom = np.array([com0[k] + lu.com_offset[k].clip(0.0) for k in range(3)])
+        com_nom = np.clip(com0 + np.array([lu.com_offset[k].clip(0.0) for k in range(3)]),
+                          com[:, 0], com[:, 1])
         if lu.inertia_scale is not None:
             ic_box = None
             ic_nom = lu.inertia_scale.clip(1.0) * ic0

@@ -44,7 +44,7 @@ def velocity_terms_nominal(jb: JointBox, qd: FloatArray) -> FloatArray:
 def velocity_terms_abs(jb: JointBox, qd: FloatArray) -> FloatArray:
     """Bound on the magnitude of every summand of :func:`velocity_terms`."""
     def mx(a: FloatArray) -> FloatArray:
-        return np.max(np.abs(a), axis=1)[:, None]
+        return np.asarray(np.max(np.abs(a), axis=1)[:, None])
 
     return np.asarray(mx(jb.viscous) * np.abs(qd) + mx(jb.coulomb) + mx(jb.coulomb_extra)
                       + mx(jb.disturbance))

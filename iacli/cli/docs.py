@@ -1,0 +1,36 @@
+"""Generate docs/cli.md from the commands' ``--help`` (``python -m iacli.cli.docs``).
+
+``tests/test_docs.py`` regenerates it and fails when the checked-in file is stale.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from typer.testing import CliRunner
+
+from iacli.cli.main import app
+
+COMMANDS: tuple[str, ...] = ("check", "bounds")
+
+
+def render() -> str:
+    runner = CliRunner()
+    parts = ["# iacli command line", "",
+             "Generated from `--help` by `python -m iacli.cli.docs > docs/cli.md`; "
+             "do not edit by hand.", "",
+             "Exit codes: 0 success, 2 bad input (one line on stderr: "
+             "`iacli: error: FILE: key or column: what is wrong`).", ""]
+    for args, title in [((), "iacli"), *(((c,), f"iacli {c}") for c in COMMANDS)]:
+        result = runner.invoke(app, [*args, "--help"], prog_name="iacli",
+                               env={"COLUMNS": "100", "TERM": "dumb"})
+        parts += [f"## {title}", "", "```text", result.stdout.rstrip(), "```", ""]
+    return "\n".join(parts)
+
+
+def main() -> None:
+    sys.stdout.write(render())
+
+
+if __name__ == "__main__":
+    main()

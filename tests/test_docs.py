@@ -1,0 +1,46 @@
+"""Docs that are generated or duplicated are checked here."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from iacli.cli.docs import render
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_cli_docs_are_current() -> None:
+    """docs/cli.md is generated from --help (python -m iacli.cli.docs > docs/cli.md)."""
+    assert (ROOT / "docs" / "cli.md").read_text(encoding="utf-8") == render()
+
+
+def _readme_commands() -> list[str]:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    return re.findall(r"```sh\n(.+?)\n```", text)
+
+
+def test_readme_starts_with_two_commands() -> None:
+    cmds = _readme_commands()
+    assert len(cmds) >= 2
+    install_and_run, run_tests = cmds[0], cmds[1]
+    assert "iacli bounds" in install_and_run or "iacli scale" in install_and_run
+    assert "pytest" in run_tests
+
+
+def test_ci_runs_the_readme_test_command() -> None:
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert _readme_commands()[1] in ci
+
+
+def test_every_config_key_is_documented() -> None:
+    from iacli import config
+
+    doc = (ROOT / "docs" / "config.md").read_text(encoding="utf-8")
+    keys = [*config.TOP_KEYS, "urdf", "joints", "locked", "gravity", "torque", "current",
+            "torque_per_amp", "rotor_inertia", "viscous", "coulomb", "coulomb_extra",
+            "zero_velocity_band", "links", "payload", "mass", "com", "inertia", "scale",
+            "link", "name", *config.INERTIA_KEYS]
+    spans = " ".join(re.findall(r"`([^`]+)`", doc))
+    missing = [k for k in keys if not re.search(rf"(?<![\w]){k}(?![\w])", spans)]
+    assert not missing, missing

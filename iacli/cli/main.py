@@ -77,13 +77,20 @@ class UnitChoice(str, Enum):
 
 
 ConfigArg = Annotated[Path, typer.Argument(help="Configuration YAML (see docs/config.md).",
-                                           show_default=False)]
+                                           metavar="CONFIG", show_default=False)]
+VerboseOpt = Annotated[bool, typer.Option("--verbose", "-v", help="Log progress to stderr.")]
+
+
+def _log_level(verbose: bool) -> None:
+    if verbose:
+        logging.getLogger().setLevel(logging.INFO)
 
 
 @app.command()
 @handle_errors
-def check(config: ConfigArg) -> None:
+def check(config: ConfigArg, verbose: VerboseOpt = False) -> None:
     """Validate CONFIG and print a summary: joints, limits, the uncertain parameters."""
+    _log_level(verbose)
     from iacli.cli.summary import config_summary
     from iacli.config import load_config
     from iacli.dynamics.model import build_model
@@ -98,6 +105,7 @@ def check(config: ConfigArg) -> None:
 def bounds(
     config: ConfigArg,
     trajectory: Annotated[Path, typer.Option("--trajectory", "-t", show_default=False,
+                                             metavar="TRAJ.csv",
                                              help="Trajectory CSV (docs/trajectory-csv.md).")],
     method: Annotated[MethodChoice, typer.Option(
         help="exact: tightest bounds for the box; ianea: the paper's interval "
@@ -106,12 +114,15 @@ def bounds(
         help="torque (N·m, N) or current (A, needs motors.torque_per_amp).")
     ] = UnitChoice.torque,
     out: Annotated[Path | None, typer.Option(
-        "--out", "-o", help="Write the CSV here (atomically) instead of stdout.")] = None,
+        "--out", "-o", metavar="FILE",
+        help="Write the CSV here (atomically) instead of stdout.")] = None,
+    verbose: VerboseOpt = False,
 ) -> None:
     """Guaranteed lower/upper (and nominal) torque per joint along a trajectory.
 
     Writes CSV: time, then <joint>/lower, <joint>/upper, <joint>/nominal per joint.
     """
+    _log_level(verbose)
     from iacli.config import load_config
     from iacli.dynamics.envelope import torque_envelope
     from iacli.dynamics.model import build_model

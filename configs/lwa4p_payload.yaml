@@ -37,3 +37,12 @@ uncertainty:
       mass: [1.5, 3.0]              # kg (URDF: 1.5 kg, link + gripper)
       com: {z: [0.0, 0.042]}        # m, offset from the URDF COM along the flange axis
       inertia: {scale: [1.0, 2.0]}  # x URDF inertia about the COM
+
+# The paper's scaling trajectory (sec. IV-A): rest-to-rest quintic, dt = 5 s (the paper's
+# "t_f = 4 s" is a typo: its factors fit 5 s, 5 / 2.15 = 2.33 s and 5 / 1.53 = 3.27 s).
+trajectory:
+  type: quintic
+  q0: [0.7853981633974483, -0.7853981633974483, 0.0, -0.7853981633974483, 1.5707963267948966, -0.7853981633974483]
+  qf: [-0.7853981633974483, 0.7853981633974483, 0.0, 0.7853981633974483, -1.5707963267948966, -2.356194490192345]
+  duration: 5.0
+  samples: 1001

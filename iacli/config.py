@@ -124,6 +124,21 @@ class Payload:
 
 
 @dataclass(frozen=True)
+class TrajectorySpec:
+    """A polynomial trajectory from the config (``trajectory:``), configured joint order.
+
+    ``waypoints`` (rad or m) with one ``durations`` entry (s) per segment; a quintic is two
+    waypoints. Sampled with ``samples`` points in total or every ``dt`` seconds.
+    """
+
+    kind: str
+    waypoints: tuple[tuple[float, ...], ...]
+    durations: tuple[float, ...]
+    samples: int | None
+    dt: float | None
+
+
+@dataclass(frozen=True)
 class Config:
     """A parsed and validated iacli configuration."""
 
@@ -134,6 +149,7 @@ class Config:
     links: tuple[LinkUncertainty, ...]
     payloads: tuple[Payload, ...]
     urdf_info: UrdfInfo = field(repr=False, compare=False)
+    trajectory: TrajectorySpec | None = None
 
     @property
     def joints(self) -> tuple[str, ...]:
@@ -339,7 +355,64 @@ def _payloads(ctx: _Ctx, obj: Any, key: str, info: UrdfInfo) -> tuple[Payload, .
 
 
 TOP_KEYS = ("robot", "limits", "motors", "friction", "disturbance", "acceleration_error",
-            "uncertainty")
+            "uncertainty", "trajectory")
+
+
+def _positions(ctx: _Ctx, obj: Any, key: str, n: int) -> tuple[float, ...]:
+    if not isinstance(obj, list) or len(obj) != n:
+        raise ctx.fail(key, f"expected a list of {n} joint positions (configured joint order)")
+    return tuple(ctx.number(v, f"{key}[{i}]") for i, v in enumerate(obj))
+
+
+def _trajectory(ctx: _Ctx, obj: Any, n: int) -> TrajectorySpec | None:
+    if obj is None:
+        return None
+    m = ctx.mapping(obj, "trajectory", ("type", "q0", "qf", "duration", "waypoints",
+                                         "durations", "samples", "dt"))
+    kind = m.get("type", "quintic")
+    if kind == "quintic":
+        for k in ("waypoints", "durations"):
+            if k in m:
+                raise ctx.fail(f"trajectory.{k}", "not used by type quintic (use q0, qf)")
+        for k in ("q0", "qf", "duration"):
+            if k not in m:
+                raise ctx.fail(f"trajectory.{k}", "missing (needed by type quintic)")
+        wps: tuple[tuple[float, ...], ...] = (_positions(ctx, m["q0"], "trajectory.q0", n),
+               _positions(ctx, m["qf"], "trajectory.qf", n))
+        durs: tuple[float, ...] = (ctx.number(m["duration"], "trajectory.duration"),)
+        dkey = ["trajectory.duration"]
+    elif kind == "waypoints":
+        for k in ("q0", "qf", "duration"):
+            if k in m:
+                raise ctx.fail(f"trajectory.{k}", "not used by type waypoints")
+        wl = m.get("waypoints")
+        if not isinstance(wl, list) or len(wl) < 2:
+            raise ctx.fail("trajectory.waypoints", "expected a list of at least 2 waypoints")
+        wps = tuple(_positions(ctx, w, f"trajectory.waypoints[{i}]", n)
+                    for i, w in enumerate(wl))
+        dl = m.get("durations")
+        if not isinstance(dl, list) or len(dl) != len(wps) - 1:
+            raise ctx.fail("trajectory.durations", f"expected {len(wps) - 1} segment durations")
+        durs = tuple(ctx.number(d, f"trajectory.durations[{i}]") for i, d in enumerate(dl))
+        dkey = [f"trajectory.durations[{i}]" for i in range(len(durs))]
+    else:
+        raise ctx.fail("trajectory.type", f"unknown type {kind!r} (quintic, waypoints)")
+    for k, d in zip(dkey, durs, strict=True):
+        if d <= 0:
+            raise ctx.fail(k, f"must be > 0 s, got {d:g}")
+    if ("samples" in m) == ("dt" in m):
+        raise ctx.fail("trajectory", "give exactly one of samples or dt")
+    samples = dt = None
+    if "samples" in m:
+        sv = m["samples"]
+        if isinstance(sv, bool) or not isinstance(sv, int) or sv < 2:
+            raise ctx.fail("trajectory.samples", f"expected an integer >= 2, got {sv!r}")
+        samples = sv
+    else:
+        dt = ctx.number(m["dt"], "trajectory.dt")
+        if dt <= 0:
+            raise ctx.fail("trajectory.dt", f"must be > 0 s, got {dt:g}")
+    return TrajectorySpec(str(kind), wps, durs, samples, dt)
 
 
 def parse_config(data: Any, path: Path) -> Config:
@@ -447,6 +520,7 @@ def parse_config(data: Any, path: Path) -> Config:
             raise ctx.fail(key, f"unknown link {lk!r} (not in {info.path.name})")
         links.append(_link_uncertainty(ctx, lk, spec, key, info))
     payloads = _payloads(ctx, unc.get("payload"), "uncertainty.payload", info)
+    trajectory = _trajectory(ctx, top.get("trajectory"), len(joints))
     return Config(
         path=path,
         robot=RobotConfig(urdf_path, joints, tuple(locked), gravity),
@@ -455,6 +529,7 @@ def parse_config(data: Any, path: Path) -> Config:
         links=tuple(links),
         payloads=payloads,
         urdf_info=info,
+        trajectory=trajectory,
     )
 
 

@@ -152,3 +152,62 @@ def _ragged_row(p: Path) -> str:
                 return (f"row {k + 2}: {len(row)} fields, the header has {len(header)} "
                         "(trailing comma or missing column name?)")
     return "rows and header have different numbers of fields"
+
+
+def _quintic_segment(p0: FloatArray, p1: FloatArray, v0: FloatArray, v1: FloatArray,
+                     duration: float, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Quintic from (p0, v0, 0 acc) to (p1, v1, 0 acc) in ``duration``; t (m,) in [0, T]."""
+    tt = duration
+    d = p1 - p0
+    c3 = (20 * d - (8 * v1 + 12 * v0) * tt) / (2 * tt**3)
+    c4 = (-30 * d + (14 * v1 + 16 * v0) * tt) / (2 * tt**4)
+    c5 = (12 * d - 6 * (v1 + v0) * tt) / (2 * tt**5)
+    s = t[:, None]
+    pos = p0 + v0 * s + c3 * s**3 + c4 * s**4 + c5 * s**5
+    vel = v0 + 3 * c3 * s**2 + 4 * c4 * s**3 + 5 * c5 * s**4
+    acc = 6 * c3 * s + 12 * c4 * s**2 + 20 * c5 * s**3
+    return pos, vel, acc
+
+
+def waypoint_trajectory(waypoints: ArrayLike, durations: Sequence[float], joints: Sequence[str],
+                        *, samples: int | None = None, dt: float | None = None) -> Trajectory:
+    """Quintic segments through ``waypoints`` (K, n), one duration (s) per segment.
+
+    At rest at both ends; at interior waypoints the acceleration is 0 and the velocity is
+    the mean of the adjacent segments' average velocities where they have the same sign
+    (else 0), per joint: velocity and acceleration are continuous. Sampled with ``samples``
+    points in total or every ``dt`` s (the end point always included).
+    """
+    wp = np.asarray(waypoints, dtype=np.float64)
+    durs = np.asarray(durations, dtype=np.float64)
+    if wp.ndim != 2 or wp.shape[1] != len(joints) or len(durs) != len(wp) - 1:
+        raise TrajectoryError("waypoints: need (K, n) positions and K - 1 durations")
+    if np.any(durs <= 0):
+        raise TrajectoryError("waypoints: durations must be > 0")
+    slopes = np.diff(wp, axis=0) / durs[:, None]
+    vel = np.zeros_like(wp)
+    for k in range(1, len(wp) - 1):
+        a, b = slopes[k - 1], slopes[k]
+        vel[k] = np.where(np.sign(a) == np.sign(b), 0.5 * (a + b), 0.0)
+    starts = np.concatenate([[0.0], np.cumsum(durs)])
+    total = float(starts[-1])
+    if samples is not None:
+        t = np.linspace(0.0, total, samples)
+    elif dt is not None:
+        t = np.arange(0.0, total, dt)
+        if total - t[-1] > 1e-9 * total:
+            t = np.append(t, total)
+        else:
+            t[-1] = total
+    else:
+        raise TrajectoryError("waypoints: give samples or dt")
+    seg = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(durs) - 1)
+    q = np.empty((len(t), len(joints)))
+    qd = np.empty_like(q)
+    qdd = np.empty_like(q)
+    for k in range(len(durs)):
+        sel = seg == k
+        p, v, a = _quintic_segment(wp[k], wp[k + 1], vel[k], vel[k + 1], float(durs[k]),
+                                   t[sel] - starts[k])
+        q[sel], qd[sel], qdd[sel] = p, v, a
+    return Trajectory(t, q, qd, qdd, tuple(joints))

@@ -40,7 +40,8 @@ def test_every_config_key_is_documented() -> None:
     keys = [*config.TOP_KEYS, "urdf", "joints", "locked", "gravity", "torque", "current",
             "torque_per_amp", "rotor_inertia", "viscous", "coulomb", "coulomb_extra",
             "zero_velocity_band", "links", "payload", "mass", "com", "inertia", "scale",
-            "link", "name", *config.INERTIA_KEYS]
+            "link", "name", "type", "q0", "qf", "duration", "waypoints", "durations",
+            "samples", "dt", *config.INERTIA_KEYS]
     spans = " ".join(re.findall(r"`([^`]+)`", doc))
     missing = [k for k in keys if not re.search(rf"(?<![\w]){k}(?![\w])", spans)]
     assert not missing, missing

@@ -146,6 +146,95 @@ def bounds(
             write_bounds_csv(fh, traj.time, env)
 
 
+class ScaleMethod(str, Enum):
+    EXACT = "exact"
+    SPLIT = "split"
+
+
+class OutputFormat(str, Enum):
+    table = "table"
+    json = "json"
+
+
+EXIT_INFEASIBLE = 1
+
+
+@app.command()
+@handle_errors
+def scale(
+    config: ConfigArg,
+    trajectory: Annotated[Path | None, typer.Option(
+        "--trajectory", "-t", metavar="TRAJ.csv",
+        help="Trajectory CSV; default: the config's trajectory: section.")] = None,
+    method: Annotated[ScaleMethod, typer.Option(
+        help="exact: largest factor for the exact envelope; split: the paper's "
+        "c^2[tau_a] + c[tau_b] + [tau_p] with the correct root rule.")] = ScaleMethod.EXACT,
+    fmt: Annotated[OutputFormat, typer.Option("--format", help="stdout format.")
+                   ] = OutputFormat.table,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", metavar="DIR",
+        help="Write report.json and trajectory.csv (the scaled motion) here.")] = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Largest uniform speed factor c that keeps every torque within the limits for the
+    whole parameter box (q_new(t) = q(c t); c > 1 speeds up).
+
+    Exit codes: 0 success, 1 infeasible at any speed, 2 bad input.
+    """
+    _log_level(verbose)
+    import json
+
+    from iacli.config import load_config
+    from iacli.dynamics.model import build_model
+    from iacli.errors import ConfigError
+    from iacli.reports.atomic import atomic_open
+    from iacli.reports.scale_report import scale_report, scale_table
+    from iacli.scaling.uniform import InfeasibleError, scaled_trajectory, uniform_scale
+    from iacli.trajectory import read_trajectory_csv, trajectory_frame, waypoint_trajectory
+
+    cfg = load_config(config)
+    cfg.require_limits("scale")
+    inputs = {"config": config, "urdf": cfg.robot.urdf}
+    if trajectory is not None:
+        traj = read_trajectory_csv(trajectory, cfg.joints)
+        source = str(trajectory)
+        inputs["trajectory"] = trajectory
+    elif cfg.trajectory is not None:
+        sp = cfg.trajectory
+        traj = waypoint_trajectory(sp.waypoints, sp.durations, cfg.joints,
+                                   samples=sp.samples, dt=sp.dt)
+        source = f"config trajectory: {sp.kind}"
+    else:
+        raise ConfigError(f"{config}: trajectory: missing (add a trajectory: section or "
+                          "pass --trajectory)")
+    if out is not None and not out.is_dir():
+        if out.exists():
+            raise ConfigError(f"{out}: --out must be a directory")
+        out.mkdir(parents=True)
+    model = build_model(cfg)
+    try:
+        res = uniform_scale(model, traj, method.value)
+    except InfeasibleError as exc:
+        if fmt is OutputFormat.json:
+            typer.echo(json.dumps({"command": "scale", "feasible": False, "message": str(exc),
+                                   "joint": exc.joint, "time": exc.time,
+                                   "excess": exc.excess}, indent=2))
+        typer.echo(f"iacli: {exc}", err=True)
+        raise typer.Exit(EXIT_INFEASIBLE) from None
+    rep = {"feasible": True, **scale_report(model, res, inputs, source, len(traj.time))}
+    if fmt is OutputFormat.json:
+        typer.echo(json.dumps(rep, indent=2))
+    else:
+        typer.echo(scale_table(rep))
+    if out is not None:
+        with atomic_open(out / "report.json") as fh:
+            json.dump(rep, fh, indent=2)
+            fh.write("\n")
+        frame = trajectory_frame(scaled_trajectory(traj, res.c))
+        with atomic_open(out / "trajectory.csv") as fh:
+            frame.to_csv(fh, index=False, float_format="%.17g")  # type: ignore[attr-defined]
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -15,7 +15,7 @@ keeps the permutation ``perm`` (configured index -> model index).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from fractions import Fraction
 from typing import Any
 
@@ -152,6 +152,41 @@ class RobotModel:
         for b in self.bodies:
             out[b.joint] += b.pi_nom_joint
         return out
+
+    def nominal_model(self) -> RobotModel:
+        """The same robot with every parameter at its nominal value (a point box)."""
+        bodies = []
+        for b in self.bodies:
+            com = np.stack([b.com_nom, b.com_nom], axis=1)
+            bodies.append(replace(b, mass=Interval(b.mass_nom, b.mass_nom), com=com,
+                                  inertia_scale=None, ic_box=np.stack([b.ic_nom, b.ic_nom], 1),
+                                  uncertain=False))
+        jb = self.joint_box
+
+        def point(a: FloatArray) -> FloatArray:
+            mid = JointBox.nominal(a)
+            return np.stack([mid, mid], axis=1)
+
+        nb = JointBox(point(jb.rotor), point(jb.viscous), point(jb.coulomb),
+                      point(jb.coulomb_extra), point(jb.band), point(jb.disturbance),
+                      point(jb.accel_error),
+                      point(jb.torque_per_amp) if jb.torque_per_amp is not None else None)
+        return replace(self, bodies=tuple(bodies), joint_box=nb)
+
+    def with_terms(self, *, gravity: bool = True, rotor: bool = True, viscous: bool = True,
+                   coulomb: bool = True, disturbance: bool = True) -> RobotModel:
+        """A variant with some terms of eq. (1) switched off (for split formulas)."""
+        jb = self.joint_box
+        zero = np.zeros_like(jb.rotor)
+        nb = replace(jb, rotor=jb.rotor if rotor else zero,
+                     viscous=jb.viscous if viscous else zero,
+                     coulomb=jb.coulomb if coulomb else zero,
+                     coulomb_extra=jb.coulomb_extra if coulomb else zero,
+                     band=jb.band if coulomb else zero,
+                     disturbance=jb.disturbance if disturbance else zero,
+                     accel_error=zero)
+        chain = self.chain if gravity else replace(self.chain, gravity=np.zeros(3))
+        return replace(self, chain=chain, joint_box=nb)
 
     def to_pin_q(self, q_model: FloatArray) -> FloatArray:
         """pinocchio configuration vector from joint positions (n,) in model order."""

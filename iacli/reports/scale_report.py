@@ -1,0 +1,109 @@
+"""Reports of ``iacli scale``: a JSON-ready dict and a readable table."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from iacli.dynamics.model import RobotModel
+from iacli.scaling.uniform import UniformResult
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _current_margin(model: RobotModel, k: int, margin: float) -> float | None:
+    """A torque margin (N·m) of configured joint ``k`` in A, where a current limit binds."""
+    i = model.perm[k]
+    kt = model.joint_box.torque_per_amp
+    if kt is None or model.config.limits.current is None:
+        return None
+    # conservative: a positive margin divided by the largest, a negative by the smallest k
+    return float(margin / (kt[i, 1] if margin >= 0 else kt[i, 0]))
+
+
+def scale_report(model: RobotModel, res: UniformResult, inputs: dict[str, Path],
+                 trajectory_source: str, n_samples: int) -> dict[str, Any]:
+    """The content of report.json."""
+    cfg = model.config
+    joints = list(cfg.joints)
+
+    def margins(m: Any) -> list[dict[str, Any]]:
+        out = []
+        for k, j in enumerate(joints):
+            entry: dict[str, Any] = {"joint": j, "torque_margin": m.per_joint[k]}
+            cm = _current_margin(model, k, m.per_joint[k])
+            if cm is not None:
+                entry["current_margin"] = cm
+            out.append(entry)
+        return out
+
+    crit = res.margins
+    i = cfg.joints.index(crit.joint)
+    return {
+        "command": "scale",
+        "method": res.method,
+        "guarantee": {
+            "kind": res.guarantee,
+            "text": f"every torque of every parameter vector in the box is within the limits "
+                    f"at the {n_samples} samples of the path, for every factor in (0, c]",
+        },
+        "c": res.c,
+        "c_split": res.c_split,
+        "c_nominal": None if not np.isfinite(res.c_nominal) else res.c_nominal,
+        "robust_over_nominal": (res.c / res.c_nominal) if np.isfinite(res.c_nominal) else None,
+        "duration": {"before": res.duration, "after": res.scaled_duration,
+                     "nominal": (res.duration / res.c_nominal
+                                 if np.isfinite(res.c_nominal) else None)},
+        "critical": {"joint": crit.joint, "side": crit.side,
+                     "limit": res.limit_source[model.perm[i]],
+                     "time": crit.time, "time_scaled": crit.time / res.c,
+                     "torque_margin": crit.per_joint[i]},
+        "margins_at_c": margins(res.margins),
+        "margins_at_nominal_c": margins(res.margins_at_nominal_c),
+        "trajectory": {"source": trajectory_source, "samples": n_samples},
+        "inputs": {name: {"path": str(p), "sha256": sha256_file(p)}
+                   for name, p in inputs.items()},
+        "envelope_evaluations": res.evaluations,
+    }
+
+
+def scale_table(rep: dict[str, Any]) -> str:
+    """Readable summary of :func:`scale_report`."""
+    d = rep["duration"]
+    nom = rep["c_nominal"]
+    nom_c = f"{nom:.4f}" if nom else "-"
+    nom_d = f"{d['nominal']:.3f}" if d["nominal"] else "-"
+    split_d = d["before"] / rep["c_split"]
+    lines = [
+        f"method: {rep['method']}; guarantee: {rep['guarantee']['text']}",
+        "",
+        f"{'':<24}{'nominal model':>16}{'robust (split)':>16}{'robust':>12}",
+        f"{'factor c':<24}{nom_c:>16}{rep['c_split']:>16.4f}{rep['c']:>12.4f}",
+        f"{'duration [s]':<24}{nom_d:>16}{split_d:>16.3f}{d['after']:>12.3f}   "
+        f"(unscaled {d['before']:.3f})",
+    ]
+    if rep["robust_over_nominal"]:
+        lines.append(f"robust / nominal: {rep['robust_over_nominal']:.3f}")
+    c = rep["critical"]
+    lines += [
+        f"critical: {c['joint']}, {c['side']} {c['limit']} limit, at t = {c['time']:.4g} s "
+        f"(scaled {c['time_scaled']:.4g} s)",
+        "",
+        "worst margin per joint under the box (negative = limit exceeded):",
+        f"{'joint':<24}{'at robust c':>16}{'at nominal c':>16}",
+    ]
+    for a, b in zip(rep["margins_at_c"], rep["margins_at_nominal_c"], strict=True):
+        def fmt(e: dict[str, Any]) -> str:
+            s = f"{e['torque_margin']:.3f} N·m"
+            return s if "current_margin" not in e else f"{e['current_margin']:.3f} A"
+        lines.append(f"{a['joint']:<24}{fmt(a):>16}{fmt(b):>16}")
+    return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""Trajectory scaling under parameter uncertainty (paper sec. III-A, done right)."""

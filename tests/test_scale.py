@@ -1,0 +1,255 @@
+"""Robust uniform scaling: the root rule, safety re-checks, exact vs split, CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from robots import ROOT, pick, write_config
+from typer.testing import CliRunner
+
+from iacli import load_config, torque_envelope
+from iacli.cli.main import app
+from iacli.dynamics.model import build_model
+from iacli.dynamics.spatial import sym_from6
+from iacli.scaling.roots import first_root, paper_nan_rule
+from iacli.scaling.uniform import (
+    JointLimits,
+    _model_arrays,
+    envelope_at,
+    scaled_trajectory,
+    split_parts,
+    uniform_scale,
+)
+from iacli.trajectory import Trajectory, trajectory_frame, waypoint_trajectory
+
+runner = CliRunner()
+
+TURNTABLE = """<?xml version="1.0"?>
+<robot name="turntable">
+  <link name="base"/>
+  <link name="table"><inertial><origin xyz="0 0 0"/><mass value="2.0"/>
+    <inertia ixx="0.5" ixy="0" ixz="0" iyy="0.5" iyz="0" izz="1.0"/></inertial></link>
+  <joint name="spin" type="continuous"><parent link="base"/><child link="table"/>
+    <axis xyz="0 0 1"/></joint>
+</robot>
+"""
+
+
+def test_root_rule_examples() -> None:
+    # the notes' example: A=1, B=-3, E=1 violates on (0.38, 2.62); NaN rule says "none"
+    r = first_root(np.array([1.0]), np.array([-3.0]), np.array([1.0]))[0]
+    assert r == pytest.approx((3 - np.sqrt(5)) / 2, rel=1e-9)
+    assert paper_nan_rule(np.array([1.0]), np.array([-3.0]), np.array([1.0]))[0] == np.inf
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(2, 20000))
+    e = rng.uniform(0, 2, 20000)
+    r = first_root(a, b, e)
+    # every factor in [0, r] is admissible, and just past a finite r it is not
+    for frac in (0.0, 0.3, 0.7, 0.999999):
+        c = np.where(np.isfinite(r), r, 10.0) * frac
+        assert np.all(a * c * c + b * c + e >= -1e-12 * (1 + np.abs(e)))
+    fin = np.isfinite(r) & (r > 1e-6)
+    c = r[fin] * (1 + 1e-6)
+    assert np.all(a[fin] * c * c + b[fin] * c + e[fin] < 0)
+
+
+def _turntable(tmp: Path) -> tuple[Any, Trajectory]:
+    (tmp / "turntable.urdf").write_text(TURNTABLE, encoding="utf-8")
+    cfg = write_config(tmp, {
+        "robot": {"urdf": "turntable.urdf"},
+        "limits": {"torque": {"spin": [-2.0, 2.0]}},
+        "friction": {"viscous": {"spin": 3.0}, "coulomb": {"spin": 1.0}},
+    })
+    # sample 0 decelerates a negative motion: tau = c^2 - 3 c - 1 >= -2 fails on (0.38, 2.62)
+    # sample 1 sets an upper-limit root near 2.2 (the paper's factor)
+    traj = Trajectory(np.array([0.0, 1.0]), np.zeros((2, 1)), np.array([[-1.0], [0.01]]),
+                      np.array([[1.0], [0.2]]), ("spin",))
+    return build_model(load_config(cfg)), traj
+
+
+def test_paper_rule_is_unsafe_with_viscous_friction(tmp_path: Path) -> None:
+    model, traj = _turntable(tmp_path)
+    res = uniform_scale(model, traj, "split")
+    assert res.c == pytest.approx((3 - np.sqrt(5)) / 2, rel=1e-6)
+    lim = JointLimits.from_model(model)
+    q, qd, qdd = _model_arrays(model, traj)
+    env = envelope_at(model, q, qd, qdd, res.c)
+    assert np.all(env.upper <= lim.torque[:, 1:2]) and np.all(env.lower >= lim.torque[:, 0:1])
+    # the paper's rule on the same split parts
+    sp = split_parts(model, q, qd, qdd)
+    hi, lo = lim.torque[:, 1:2], lim.torque[:, 0:1]
+    c_up = np.where(sp.alpha_hi > 0, (-sp.beta_hi + np.sqrt(
+        sp.beta_hi**2 - 4 * sp.alpha_hi * (sp.p_hi - hi))) / (2 * sp.alpha_hi), np.inf)
+    c_lo = paper_nan_rule(sp.alpha_lo, sp.beta_lo, sp.p_lo - lo)
+    c_paper = float(np.min(np.minimum(c_up, c_lo)))
+    assert 0.4 < c_paper < 2.6
+    bad = envelope_at(model, q, qd, qdd, c_paper)
+    assert bad.lower.min() < lo.min() - 0.1  # a real violation, not a rounding artefact
+    assert res.c < c_paper
+
+
+def _lwa_traj() -> tuple[Any, Trajectory]:
+    cfg = load_config(ROOT / "configs" / "lwa4p_payload.yaml")
+    sp = cfg.trajectory
+    assert sp is not None
+    traj = waypoint_trajectory(sp.waypoints, sp.durations, cfg.joints, samples=sp.samples)
+    return build_model(cfg), traj
+
+
+def test_lwa4p_paper_figures() -> None:
+    """Nominal and robust factors of the paper's set-up (the facts file's 2.40 and 1.55)."""
+    model, traj = _lwa_traj()
+    res = uniform_scale(model, traj, "exact")
+    assert res.c_nominal == pytest.approx(2.40, abs=0.01)
+    assert res.c == pytest.approx(1.55, abs=0.01)
+    assert res.c >= res.c_split
+    assert res.margins.joint == "arm_2_joint"
+    assert min(res.margins.per_joint) >= 0
+    assert min(res.margins_at_nominal_c.per_joint) < 0  # the traditional factor saturates
+
+
+@pytest.mark.parametrize("method", ["split", "exact"])
+def test_scaled_motion_rechecked_through_pinocchio(method: str) -> None:
+    """The scaled trajectory, at its samples, with sampled parameters (half at the box
+    vertices) through pinocchio.rnea + rotor + friction: 0 limit violations."""
+    model, traj = _lwa_traj()
+    res = uniform_scale(model, traj, method)
+    scaled = scaled_trajectory(traj, res.c)
+    lim = JointLimits.from_model(model)
+    pm = model.pin_model
+    pd = pm.createData()
+    rng = np.random.default_rng(2)
+    body = model.uncertain_bodies[0]
+    jb = model.joint_box
+    inv = np.argsort(model.perm)
+    violations = 0
+    worst = -np.inf
+    idx = np.arange(0, len(scaled.time), 4)
+    draws = 60
+    m = pick(rng, np.array(body.mass.lo), np.array(body.mass.hi), draws)
+    c = pick(rng, body.com[:, 0], body.com[:, 1], draws)
+    assert body.inertia_scale is not None
+    s = pick(rng, np.array(body.inertia_scale.lo), np.array(body.inertia_scale.hi), draws)
+    base = [pin.Inertia(pm.inertias[j]) for j in range(pm.njoints)]
+    # link 6's frame is its joint frame: its barycentric values go straight to pinocchio
+    assert np.allclose(body.rot, np.eye(3)) and not np.any(body.pos)
+    for k in range(draws):
+        pm.inertias[body.joint + 1] = pin.Inertia(float(m[k]), c[k],
+                                                  s[k] * sym_from6(body.ic_ref))
+        pm.armature = jb.rotor[:, 0]
+        for t in idx:
+            qm, qdm, qddm = scaled.q[t, inv], scaled.qd[t, inv], scaled.qdd[t, inv]
+            tau = pin.rnea(pm, pd, model.to_pin_q(qm), qdm, qddm)
+            fric = jb.viscous[:, 0] * qdm + jb.coulomb[:, 0] * np.sign(qdm)
+            # at rest static friction can be anything in [-F_c, F_c]: check both extremes
+            for sgn in (1.0, -1.0):
+                tot = tau + np.where(qdm == 0, sgn * jb.coulomb[:, 0], fric)
+                over = np.maximum(tot - lim.torque[:, 1], lim.torque[:, 0] - tot)
+                worst = max(worst, float(over.max()))
+                violations += int(np.sum(over > 0))
+    for j in range(pm.njoints):
+        pm.inertias[j] = base[j]
+    assert violations == 0, worst
+    assert worst > -1e-2  # the factor is tight: some draw comes close to a limit
+
+
+def test_exact_at_least_split_and_near_brute_force(tmp_path: Path) -> None:
+    """exact >= split; exact within 0.5 % of a brute-force scan (and never above it)."""
+    model, traj = _lwa_traj()
+    traj = Trajectory(traj.time[::10], traj.q[::10], traj.qd[::10], traj.qdd[::10],
+                      traj.joints)
+    res = uniform_scale(model, traj, "exact")
+    assert res.c >= res.c_split
+    lim = JointLimits.from_model(model)
+    q, qd, qdd = _model_arrays(model, traj)
+    grid = np.linspace(0.05, 3.0, 1200)
+    ok = []
+    for c in grid:
+        e = envelope_at(model, q, qd, qdd, float(c))
+        ok.append(bool(np.all(e.upper <= lim.torque[:, 1:2])
+                       and np.all(e.lower >= lim.torque[:, 0:1])))
+    first_bad = int(np.argmin(ok)) if not all(ok) else len(grid)
+    brute = grid[first_bad - 1]
+    assert res.c <= grid[first_bad] + 1e-12
+    assert abs(res.c - brute) / brute <= 0.005
+
+
+def test_infeasible_exit_1(tmp_path: Path) -> None:
+    data: dict[str, Any] = {
+        "robot": {"urdf": str(ROOT / "samples" / "lwa4p" / "lwa4p.urdf")},
+        "limits": {"torque": {"all": [-64, 64], "arm_2_joint": [-5, 5]}},
+        "trajectory": {"type": "quintic", "q0": [0.785, -0.785, 0, -0.785, 1.571, -0.785],
+                       "qf": [-0.785, 0.785, 0, 0.785, -1.571, -2.356], "duration": 5.0,
+                       "samples": 101},
+    }
+    path = write_config(tmp_path, data)
+    result = runner.invoke(app, ["scale", str(path)])
+    assert result.exit_code == 1
+    assert "arm_2_joint" in result.stderr and "infeasible at any speed" in result.stderr
+    result = runner.invoke(app, ["scale", str(path), "--format", "json"])
+    assert result.exit_code == 1
+    assert json.loads(result.stdout)["feasible"] is False
+
+
+def test_scale_cli_outputs(tmp_path: Path) -> None:
+    cfg = ROOT / "configs" / "lwa4p_payload.yaml"
+    result = runner.invoke(app, ["scale", str(cfg), "--format", "json", "--out",
+                                 str(tmp_path / "out")])
+    assert result.exit_code == 0, result.stderr
+    rep = json.loads(result.stdout)
+    on_disk = json.loads((tmp_path / "out" / "report.json").read_text(encoding="utf-8"))
+    assert rep == on_disk
+    assert rep["c"] >= rep["c_split"] and rep["c_nominal"] > rep["c"]
+    assert rep["critical"]["joint"] == "arm_2_joint"
+    assert len(rep["inputs"]["config"]["sha256"]) == 64
+    # the scaled trajectory file is the engine layout, and its envelope is within limits
+    from iacli.trajectory import read_trajectory_csv
+
+    model, _ = _lwa_traj()
+    scaled = read_trajectory_csv(tmp_path / "out" / "trajectory.csv", model.config.joints)
+    assert scaled.duration == pytest.approx(5.0 / rep["c"])
+    env = torque_envelope(model, scaled.q, scaled.qd, scaled.qdd, unit="current")
+    lim = np.array([[iv.lo, iv.hi] for iv in model.config.limits.current or ()])
+    assert np.all(env.upper <= lim[:, 1] + 1e-9) and np.all(env.lower >= lim[:, 0] - 1e-9)
+    table = runner.invoke(app, ["scale", str(cfg)])
+    assert table.exit_code == 0 and "robust / nominal" in table.stdout
+
+
+def test_scale_with_csv_trajectory_and_split(tmp_path: Path) -> None:
+    model, traj = _lwa_traj()
+    csv = tmp_path / "traj.csv"
+    trajectory_frame(traj).to_csv(csv, index=False, float_format="%.17g")  # type: ignore[attr-defined]
+    cfg = ROOT / "configs" / "lwa4p_payload.yaml"
+    r1 = runner.invoke(app, ["scale", str(cfg), "-t", str(csv), "--method", "split",
+                             "--format", "json"])
+    assert r1.exit_code == 0, r1.stderr
+    assert json.loads(r1.stdout)["c"] == pytest.approx(uniform_scale(model, traj, "split").c)
+
+
+def test_scale_bad_input(tmp_path: Path) -> None:
+    data: dict[str, Any] = {"robot": {"urdf": str(ROOT / "samples" / "lwa4p" / "lwa4p.urdf")},
+                            "limits": {"torque": {"all": [-64, 64]}}}
+    path = write_config(tmp_path, data)
+    result = runner.invoke(app, ["scale", str(path)])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == (f"iacli: error: {path}: trajectory: missing (add a "
+                                     "trajectory: section or pass --trajectory)")
+    data.pop("limits")
+    data["trajectory"] = {"type": "quintic", "q0": [0] * 6, "qf": [1] * 6, "duration": 2.0,
+                          "samples": 11}
+    path = write_config(tmp_path, data, "nolimits.yaml")
+    result = runner.invoke(app, ["scale", str(path)])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == f"iacli: error: {path}: limits: missing, needed by " \
+                                    "`iacli scale`"
+    data["limits"] = {"torque": {"all": [-64, 64]}}
+    data["trajectory"]["samples"] = 1
+    path = write_config(tmp_path, data, "bad_traj.yaml")
+    result = runner.invoke(app, ["scale", str(path)])
+    assert result.exit_code == 2
+    assert "trajectory.samples: expected an integer >= 2" in result.stderr

@@ -9,6 +9,7 @@ an error naming them.
 from __future__ import annotations
 
 import csv
+import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -211,3 +212,65 @@ def waypoint_trajectory(waypoints: ArrayLike, durations: Sequence[float], joints
                                    t[sel] - starts[k])
         q[sel], qd[sel], qdd[sel] = p, v, a
     return Trajectory(t, q, qd, qdd, tuple(joints))
+
+
+def waypoint_slabs(waypoints: ArrayLike, durations: Sequence[float], times: FloatArray
+                   ) -> tuple[object, object, object]:
+    """Interval boxes of position, velocity and acceleration over each time slab
+    ``[times[k], times[k+1]]`` of :func:`waypoint_trajectory` (same waypoints/durations).
+
+    Returns three :class:`~iacli.dynamics.interval.IArray` of shape (n, T - 1): every state
+    of the motion during slab ``k`` lies in the boxes of column ``k``. Each segment
+    polynomial is re-expanded around the slab start and evaluated in Horner form over
+    ``h in [0, dt]`` with outward-rounded interval arithmetic; a slab that spans a waypoint
+    gets the hull of both pieces.
+    """
+    from iacli.dynamics.interval import IArray
+
+    wp = np.asarray(waypoints, dtype=np.float64)
+    durs = np.asarray(durations, dtype=np.float64)
+    n = wp.shape[1]
+    slopes = np.diff(wp, axis=0) / durs[:, None]
+    vel = np.zeros_like(wp)
+    for k in range(1, len(wp) - 1):
+        a, b = slopes[k - 1], slopes[k]
+        vel[k] = np.where(np.sign(a) == np.sign(b), 0.5 * (a + b), 0.0)
+    starts = np.concatenate([[0.0], np.cumsum(durs)])
+    t0, t1 = times[:-1], times[1:]
+    n_slab = len(t0)
+    box = [[np.full((n, n_slab), np.inf), np.full((n, n_slab), -np.inf)] for _ in range(3)]
+    for s in range(len(durs)):
+        a_lo = np.maximum(t0, starts[s])
+        a_hi = np.minimum(t1, starts[s + 1])
+        sel = np.flatnonzero(a_hi >= a_lo)
+        if sel.size == 0:
+            continue
+        tt = float(durs[s])
+        p0, p1, v0, v1 = wp[s], wp[s + 1], vel[s], vel[s + 1]
+        d = p1 - p0
+        c3 = (20 * d - (8 * v1 + 12 * v0) * tt) / (2 * tt**3)
+        c4 = (-30 * d + (14 * v1 + 16 * v0) * tt) / (2 * tt**4)
+        c5 = (12 * d - 6 * (v1 + v0) * tt) / (2 * tt**5)
+        zero = np.zeros(n)
+        pos = [p0, v0, zero, c3, c4, c5]
+        coef = [pos, [v0, zero, 3 * c3, 4 * c4, 5 * c5], [zero, 6 * c3, 12 * c4, 20 * c5]]
+        s0 = IArray.point(a_lo[sel] - starts[s])             # local start of each piece
+        width = IArray(np.zeros(sel.size), a_hi[sel] - a_lo[sel])  # h in [0, dt]
+        for kind, cs in enumerate(coef):
+            deg = len(cs) - 1
+            # Taylor coefficients at s0: b_m = sum_j C(j, m) a_j s0^(j - m)
+            acc = None
+            for m in range(deg, -1, -1):
+                bm = None
+                for j in range(m, deg + 1):
+                    term = IArray.point(cs[j][:, None] * math.comb(j, m))
+                    for _ in range(j - m):
+                        term = term * s0[None]
+                    bm = term if bm is None else bm + term
+                assert bm is not None
+                acc = bm if acc is None else acc * width[None] + bm
+            assert acc is not None
+            box[kind][0][:, sel] = np.minimum(box[kind][0][:, sel], acc.lo)
+            box[kind][1][:, sel] = np.maximum(box[kind][1][:, sel], acc.hi)
+    return (IArray(box[0][0], box[0][1]), IArray(box[1][0], box[1][1]),
+            IArray(box[2][0], box[2][1]))

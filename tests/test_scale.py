@@ -78,8 +78,8 @@ def test_paper_rule_is_unsafe_with_viscous_friction(tmp_path: Path) -> None:
     assert res.c == pytest.approx((3 - np.sqrt(5)) / 2, rel=1e-6)
     lim = JointLimits.from_model(model)
     q, qd, qdd = _model_arrays(model, traj)
-    env = envelope_at(model, q, qd, qdd, res.c)
-    assert np.all(env.upper <= lim.torque[:, 1:2]) and np.all(env.lower >= lim.torque[:, 0:1])
+    lo_e, hi_e = envelope_at(model, q, qd, qdd, res.c)
+    assert np.all(hi_e <= lim.torque[:, 1:2]) and np.all(lo_e >= lim.torque[:, 0:1])
     # the paper's rule on the same split parts
     sp = split_parts(model, q, qd, qdd)
     hi, lo = lim.torque[:, 1:2], lim.torque[:, 0:1]
@@ -88,8 +88,8 @@ def test_paper_rule_is_unsafe_with_viscous_friction(tmp_path: Path) -> None:
     c_lo = paper_nan_rule(sp.alpha_lo, sp.beta_lo, sp.p_lo - lo)
     c_paper = float(np.min(np.minimum(c_up, c_lo)))
     assert 0.4 < c_paper < 2.6
-    bad = envelope_at(model, q, qd, qdd, c_paper)
-    assert bad.lower.min() < lo.min() - 0.1  # a real violation, not a rounding artefact
+    bad_lo, _ = envelope_at(model, q, qd, qdd, c_paper)
+    assert bad_lo.min() < lo.min() - 0.1  # a real violation, not a rounding artefact
     assert res.c < c_paper
 
 
@@ -170,9 +170,9 @@ def test_exact_at_least_split_and_near_brute_force(tmp_path: Path) -> None:
     grid = np.linspace(0.05, 3.0, 1200)
     ok = []
     for c in grid:
-        e = envelope_at(model, q, qd, qdd, float(c))
-        ok.append(bool(np.all(e.upper <= lim.torque[:, 1:2])
-                       and np.all(e.lower >= lim.torque[:, 0:1])))
+        e_lo, e_hi = envelope_at(model, q, qd, qdd, float(c))
+        ok.append(bool(np.all(e_hi <= lim.torque[:, 1:2])
+                       and np.all(e_lo >= lim.torque[:, 0:1])))
     first_bad = int(np.argmin(ok)) if not all(ok) else len(grid)
     brute = grid[first_bad - 1]
     assert res.c <= grid[first_bad] + 1e-12
@@ -253,3 +253,50 @@ def test_scale_bad_input(tmp_path: Path) -> None:
     result = runner.invoke(app, ["scale", str(path)])
     assert result.exit_code == 2
     assert "trajectory.samples: expected an integer >= 2" in result.stderr
+
+
+def test_slab_guarantee_rechecked_between_samples() -> None:
+    """Whole-interval guarantee: at 10x denser times than the samples, the scaled motion
+    with sampled parameters (box vertices included) stays within the limits, through
+    pinocchio; and slab boxes contain the dense states."""
+    from iacli.scaling.uniform import slab_rows
+    from iacli.trajectory import waypoint_slabs
+
+    cfg = load_config(ROOT / "configs" / "lwa4p_payload.yaml")
+    sp = cfg.trajectory
+    assert sp is not None
+    coarse = waypoint_trajectory(sp.waypoints, sp.durations, cfg.joints, samples=201)
+    model = build_model(cfg)
+    rows = slab_rows(model, coarse, waypoint_slabs(sp.waypoints, sp.durations, coarse.time))
+    res = uniform_scale(model, coarse, "exact", rows=rows)
+    assert res.guarantee == "time-slabs"
+    at_samples = uniform_scale(model, coarse, "exact")
+    assert res.c <= at_samples.c
+    dense = waypoint_trajectory(sp.waypoints, sp.durations, cfg.joints, samples=2001)
+    scaled = scaled_trajectory(dense, res.c)
+    lim = JointLimits.from_model(model)
+    pm = model.pin_model
+    pd = pm.createData()
+    body = model.uncertain_bodies[0]
+    jb = model.joint_box
+    assert body.inertia_scale is not None
+    rng = np.random.default_rng(4)
+    base = pin.Inertia(pm.inertias[body.joint + 1])
+    worst = -np.inf
+    for k in range(12):
+        m = body.mass.hi if k % 2 else rng.uniform(body.mass.lo, body.mass.hi)
+        c = np.where(rng.uniform(size=3) < 0.5, body.com[:, 1], body.com[:, 0])
+        s = body.inertia_scale.hi if k % 3 else body.inertia_scale.lo
+        pm.inertias[body.joint + 1] = pin.Inertia(float(m), c, s * sym_from6(body.ic_ref))
+        pm.armature = jb.rotor[:, 0]
+        for t in range(len(scaled.time)):
+            qdm = scaled.qd[t]
+            tau = pin.rnea(pm, pd, model.to_pin_q(scaled.q[t]), qdm, scaled.qdd[t])
+            for sgn in (1.0, -1.0):
+                fr = jb.viscous[:, 0] * qdm + jb.coulomb[:, 0] * np.where(
+                    qdm == 0, sgn, np.sign(qdm))
+                tot = tau + fr
+                worst = max(worst, float(np.max(np.maximum(tot - lim.torque[:, 1],
+                                                            lim.torque[:, 0] - tot))))
+    pm.inertias[body.joint + 1] = base
+    assert worst <= 0.0, worst

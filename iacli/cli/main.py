@@ -189,8 +189,18 @@ def scale(
     from iacli.errors import ConfigError
     from iacli.reports.atomic import atomic_open
     from iacli.reports.scale_report import scale_report, scale_table
-    from iacli.scaling.uniform import InfeasibleError, scaled_trajectory, uniform_scale
-    from iacli.trajectory import read_trajectory_csv, trajectory_frame, waypoint_trajectory
+    from iacli.scaling.uniform import (
+        InfeasibleError,
+        scaled_trajectory,
+        slab_rows,
+        uniform_scale,
+    )
+    from iacli.trajectory import (
+        read_trajectory_csv,
+        trajectory_frame,
+        waypoint_slabs,
+        waypoint_trajectory,
+    )
 
     cfg = load_config(config)
     cfg.require_limits("scale")
@@ -212,8 +222,13 @@ def scale(
             raise ConfigError(f"{out}: --out must be a directory")
         out.mkdir(parents=True)
     model = build_model(cfg)
+    rows = None
+    if trajectory is None and cfg.trajectory is not None:
+        # a polynomial: guarantee the whole time interval, slab by slab
+        rows = slab_rows(model, traj, waypoint_slabs(cfg.trajectory.waypoints,
+                                                     cfg.trajectory.durations, traj.time))
     try:
-        res = uniform_scale(model, traj, method.value)
+        res = uniform_scale(model, traj, method.value, rows=rows)
     except InfeasibleError as exc:
         if fmt is OutputFormat.json:
             typer.echo(json.dumps({"command": "scale", "feasible": False, "message": str(exc),

@@ -53,8 +53,11 @@ def scale_report(model: RobotModel, res: UniformResult, inputs: dict[str, Path],
         "method": res.method,
         "guarantee": {
             "kind": res.guarantee,
-            "text": f"every torque of every parameter vector in the box is within the limits "
-                    f"at the {n_samples} samples of the path, for every factor in (0, c]",
+            "text": ("every torque of every parameter vector in the box is within the limits "
+                     + (f"over the whole motion ({n_samples - 1} time slabs, interval-bounded)"
+                        if res.guarantee == "time-slabs" else
+                        f"at the {n_samples} samples of the path (not between them)")
+                     + ", for every factor in (0, c]"),
         },
         "c": res.c,
         "c_split": res.c_split,

@@ -16,7 +16,11 @@ friction and disturbance. Two methods:
   (Coulomb friction and disturbance bounded over the whole interval), so a step is
   accepted only when the whole interval is proven safe. ``exact >= split`` always.
 
-Guarantee: at the trajectory's samples (the path points), for every parameter in the box.
+Guarantee: for every parameter in the box and every factor in ``(0, c]``, at the
+samples (``Rows.samples``) or, for polynomial trajectories, over the whole time interval
+(``slab_rows``: each time slab's states are boxed and the change of the torque from the
+slab's first sample is bounded by interval evaluation of the regressor, see
+:mod:`iacli.dynamics.slab`).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from iacli.dynamics.exact import exact_bounds
+from iacli.dynamics.exact import exact_bounds, pi_absmax
 from iacli.dynamics.interval import IArray, down, sign_interval, up
 from iacli.dynamics.model import RobotModel
 from iacli.errors import IacliError
@@ -37,6 +41,7 @@ from iacli.trajectory import Trajectory
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 GUARANTEE_SAMPLES = "samples"
+GUARANTEE_SLABS = "time-slabs"
 
 
 class InfeasibleError(IacliError):
@@ -98,68 +103,165 @@ class Split:
     p_hi: FloatArray
 
 
+@dataclass(frozen=True)
+class Rows:
+    """What must hold for the guarantee: one row per sample (samples-only guarantee) or
+    per time slab (whole-interval guarantee), each tied to a reference sample ``ref``.
+
+    ``qd_lo``/``qd_hi`` (n, R) bound the velocity over the row; ``dy_ng``/``dy_g``
+    (n, 10 n, R) enclose ``Y(x) - Y(x_ref)`` over the row for the inertial (gravity off)
+    and gravity regressors; ``dqd``/``dqdd`` (n, R) bound ``|qd - qd_ref|``,
+    ``|qdd - qdd_ref|``. All zero for sample rows.
+    """
+
+    kind: str
+    ref: NDArray[np.int64]
+    qd_lo: FloatArray
+    qd_hi: FloatArray
+    dy_ng: IArray | None = None
+    dy_g: IArray | None = None
+    dqd: FloatArray | None = None
+    dqdd: FloatArray | None = None
+
+    @staticmethod
+    def samples(qd: FloatArray) -> Rows:
+        return Rows(GUARANTEE_SAMPLES, np.arange(qd.shape[1]), qd, qd)
+
+    def deltas(self, model: RobotModel) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Bounds (n, R) of the change of the c^2-part, the c-part and the c-free part of
+        the torque between the reference sample and any state of the row, for every
+        parameter vector of ``model``'s box: ``|sum_col [dY_col] pi_col|`` in interval
+        arithmetic for the certain bodies (their signs kept: gravity terms cancel) plus
+        ``|dY| |pi|_max`` for the uncertain ones."""
+        n = model.n
+        r = len(self.ref)
+        if self.dy_ng is None or self.dy_g is None or self.dqd is None or self.dqdd is None:
+            z = np.zeros((n, r))
+            return z, z, z
+        # certain bodies: a point pi, signs kept; uncertain bodies: |dY| |pi|_max
+        rest = IArray.point(model.rest_pi().ravel()[:, None])
+        unc_abs = np.zeros((n, 10))
+        for b in model.bodies:
+            if b.uncertain:
+                unc_abs[b.joint] += np.abs(b.tmat) @ pi_absmax(b)
+        unc_flat = unc_abs.ravel()
+        jb = model.joint_box
+        rotor = np.max(np.abs(jb.rotor), axis=1)[:, None]
+        visc = np.max(np.abs(jb.viscous), axis=1)[:, None]
+
+        def mag(dy: IArray) -> FloatArray:
+            prod = dy * rest[None]
+            tot = prod[:, 0]
+            for c in range(1, prod.shape[1]):
+                tot = tot + prod[:, c]
+            dist = np.maximum(np.abs(dy.lo), np.abs(dy.hi))
+            unc = np.einsum("icr,c->ir", dist, unc_flat)
+            return np.asarray(up(np.maximum(np.abs(tot.lo), np.abs(tot.hi)) + unc))
+
+        d_a = up(mag(self.dy_ng) + rotor * self.dqdd)
+        d_b = up(visc * self.dqd)
+        d_g = up(mag(self.dy_g))
+        return d_a, d_b, d_g
+
+
+def slab_rows(model: RobotModel, traj: Trajectory, boxes: tuple[object, object, object]
+              ) -> Rows:
+    """Rows for the whole-interval guarantee from state boxes (n, T - 1) per time slab
+    (see :func:`iacli.trajectory.waypoint_slabs`), configured joint order."""
+    from iacli.dynamics import slab
+
+    inv = np.argsort(model.perm)
+    qb, qdb, qddb = (IArray(np.asarray(b.lo)[inv], np.asarray(b.hi)[inv])  # type: ignore[attr-defined]
+                     for b in boxes)
+    q, qd, qdd = _model_arrays(model, traj)
+    ref = np.arange(q.shape[1] - 1)
+    ch = model.chain
+    y_ng = slab.regressor(ch, qb, qdb, qddb, gravity=False)
+    y_ng0 = slab.regressor(ch, IArray.point(q[:, ref]), IArray.point(qd[:, ref]),
+                           IArray.point(qdd[:, ref]), gravity=False)
+    zero = IArray.point(np.zeros_like(qb.lo))
+    y_g = slab.regressor(ch, qb, zero, zero, gravity=True)
+    y_g0 = slab.regressor(ch, IArray.point(q[:, ref]), zero, zero, gravity=True)
+
+    dqd = np.maximum(qdb.hi - qd[:, ref], qd[:, ref] - qdb.lo)
+    dqdd = np.maximum(qddb.hi - qdd[:, ref], qdd[:, ref] - qddb.lo)
+    return Rows(GUARANTEE_SLABS, ref, qdb.lo, qdb.hi, y_ng - y_ng0, y_g - y_g0,
+                up(dqd), up(dqdd))
+
+
 def _model_arrays(model: RobotModel, traj: Trajectory) -> tuple[FloatArray, ...]:
     inv = np.argsort(model.perm)
     return tuple(np.ascontiguousarray(a[:, inv].T) for a in (traj.q, traj.qd, traj.qdd))
 
 
-def _coulomb_over(model: RobotModel, qd: FloatArray, c_lo: float, c_hi: float) -> IArray:
-    """Coulomb term (eq. 21) + disturbance for every velocity ``c qd``, c in [c_lo, c_hi]."""
+def _friction_terms(model: RobotModel, s: IArray) -> IArray:
     jb = model.joint_box
-    v_lo = np.minimum(c_lo * qd, c_hi * qd)
-    v_hi = np.maximum(c_lo * qd, c_hi * qd)
-    band = IArray(jb.band[:, 0:1], jb.band[:, 1:2])
-    s = sign_interval(IArray(v_lo, v_hi) - band)
     return (IArray(jb.coulomb[:, 0:1], jb.coulomb[:, 1:2]) * s
             + IArray(jb.coulomb_extra[:, 0:1], jb.coulomb_extra[:, 1:2])
             + IArray(jb.disturbance[:, 0:1], jb.disturbance[:, 1:2]))
 
 
-def _coulomb_any_speed(model: RobotModel, qd: FloatArray) -> IArray:
-    """Coulomb + disturbance for every factor c > 0 (velocity c qd, sign kept)."""
+def _coulomb_over(model: RobotModel, rows: Rows, c_lo: float, c_hi: float) -> IArray:
+    """Coulomb term (eq. 21) + disturbance for every velocity ``c qd``, ``c`` in
+    ``[c_lo, c_hi]`` and ``qd`` in each row's velocity box, (n, R)."""
+    jb = model.joint_box
+    v = IArray(rows.qd_lo, rows.qd_hi) * IArray(np.array(c_lo), np.array(c_hi))
+    band = IArray(jb.band[:, 0:1], jb.band[:, 1:2])
+    return _friction_terms(model, sign_interval(v - band))
+
+
+def _coulomb_any_speed(model: RobotModel, rows: Rows) -> IArray:
+    """Coulomb + disturbance for every factor c > 0 (velocity c qd, sign kept), (n, R)."""
     jb = model.joint_box
     b_lo, b_hi = jb.band[:, 0:1], jb.band[:, 1:2]
-    # c qd - b over c > 0: (-b_hi, inf) for qd > 0, (-inf, -b_lo) for qd < 0, -band at rest
-    s_lo = np.where(qd > 0, np.where(b_hi <= 0, 1.0, -1.0), -1.0)
-    s_hi = np.where(qd < 0, np.where(b_lo >= 0, -1.0, 1.0), 1.0)
-    rest = sign_interval(IArray(-b_hi + 0 * qd, -b_lo + 0 * qd))
-    s = IArray(np.where(qd == 0, rest.lo, s_lo), np.where(qd == 0, rest.hi, s_hi))
-    return (IArray(jb.coulomb[:, 0:1], jb.coulomb[:, 1:2]) * s
-            + IArray(jb.coulomb_extra[:, 0:1], jb.coulomb_extra[:, 1:2])
-            + IArray(jb.disturbance[:, 0:1], jb.disturbance[:, 1:2]))
+    # c qd - b over c > 0: above -b_hi when qd > 0, below -b_lo when qd < 0; a velocity box
+    # that touches 0 can have either sign
+    pos, neg = rows.qd_lo > 0, rows.qd_hi < 0
+    s_lo = np.where(pos & (b_hi <= 0), 1.0, -1.0)
+    s_hi = np.where(neg & (b_lo >= 0), -1.0, 1.0)
+    return _friction_terms(model, IArray(s_lo, s_hi))
 
 
-def split_parts(model: RobotModel, q: FloatArray, qd: FloatArray, qdd: FloatArray) -> Split:
-    """Exact enclosures of ``tau_alpha``, ``tau_beta`` and ``tau_p`` (model order, (n, T))."""
+def split_parts(model: RobotModel, q: FloatArray, qd: FloatArray, qdd: FloatArray,
+                rows: Rows | None = None) -> Split:
+    """Enclosures of ``tau_alpha``, ``tau_beta`` and ``tau_p`` per row (model order,
+    (n, R)): exact at the samples, widened by the row's state variation."""
+    rows = rows if rows is not None else Rows.samples(qd)
     m_alpha = model.with_terms(gravity=False, viscous=False, coulomb=False, disturbance=False)
     a = exact_bounds(m_alpha, q, qd, qdd, qdd)
     m_grav = model.with_terms(rotor=False, viscous=False, coulomb=False, disturbance=False)
     zero = np.zeros_like(q)
     g = exact_bounds(m_grav, q, zero, zero, zero)
     jb = model.joint_box
-    beta = IArray(jb.viscous[:, 0:1], jb.viscous[:, 1:2]) * qd
-    p = IArray(g.lower, g.upper) + _coulomb_any_speed(model, qd)
-    return Split(a.lower, a.upper, beta.lo, beta.hi, p.lo, p.hi)
+    beta = IArray(jb.viscous[:, 0:1], jb.viscous[:, 1:2]) * IArray(rows.qd_lo, rows.qd_hi)
+    d_a, _, d_g = rows.deltas(model)
+    ref = rows.ref
+    p = IArray(down(g.lower[:, ref] - d_g), up(g.upper[:, ref] + d_g)) \
+        + _coulomb_any_speed(model, rows)
+    return Split(down(a.lower[:, ref] - d_a), up(a.upper[:, ref] + d_a), beta.lo, beta.hi,
+                 p.lo, p.hi)
 
 
-def _check_feasible(model: RobotModel, traj: Trajectory, sp: Split, lim: JointLimits) -> None:
+def _check_feasible(model: RobotModel, traj: Trajectory, sp: Split, lim: JointLimits,
+                    rows: Rows) -> None:
     over_hi = sp.p_hi - lim.torque[:, 1:2]
     over_lo = lim.torque[:, 0:1] - sp.p_lo
     worst = np.maximum(over_hi, over_lo)
     if np.all(worst <= 0):
         return
-    i, t = np.unravel_index(int(np.argmax(worst)), worst.shape)
+    i, r = np.unravel_index(int(np.argmax(worst)), worst.shape)
     name = model.chain.names[i]
-    side = "upper" if over_hi[i, t] >= over_lo[i, t] else "lower"
-    excess = float(worst[i, t])
+    side = "upper" if over_hi[i, r] >= over_lo[i, r] else "lower"
+    excess = float(worst[i, r])
+    t = float(traj.time[rows.ref[r]])
     raise InfeasibleError(
-        f"infeasible at any speed: joint {name} at t = {traj.time[t]:.4g} s needs "
+        f"infeasible at any speed: joint {name} at t = {t:.4g} s needs "
         f"{excess:.4g} N·m beyond its {side} limit from gravity, static friction and "
-        "disturbance alone", name, float(traj.time[t]), excess)
+        "disturbance alone", name, t, excess)
 
 
 def split_factor(sp: Split, lim: JointLimits) -> FloatArray:
-    """Per (joint, sample) largest safe factor from the split parts (n, T)."""
+    """Per (joint, row) largest safe factor from the split parts (n, R)."""
     hi = lim.torque[:, 1:2]
     lo = lim.torque[:, 0:1]
     r_up = first_root(-sp.alpha_hi, -sp.beta_hi, hi - sp.p_hi)
@@ -173,31 +275,57 @@ def _split_ok(sp: Split, lim: JointLimits, c: float) -> bool:
     return bool(np.all(tau.hi <= lim.torque[:, 1:2]) and np.all(tau.lo >= lim.torque[:, 0:1]))
 
 
-@dataclass
-class _Exact:
-    """Envelope of the scaled motion at one factor (n, T), model order."""
+class _Bounds:
+    """Bounds per row over a range of factors ``[c_a, c_b]`` (module docstring)."""
 
-    c: float
-    lower: FloatArray
-    upper: FloatArray
+    def __init__(self, model: RobotModel, q: FloatArray, qd: FloatArray, qdd: FloatArray,
+                 rows: Rows, sp: Split | None) -> None:
+        self.model, self.q, self.qd, self.qdd, self.rows = model, q, qd, qdd, rows
+        self.m_nc = model.with_terms(coulomb=False, disturbance=False)
+        # rates of change with c: the split parts of each row (already include the row's
+        # variation, so slightly conservative)
+        # (without them, only single factors c_a == c_b may be asked)
+        z = np.zeros((model.n, len(rows.ref)))
+        self.a_pos = np.maximum(sp.alpha_hi, 0.0) if sp is not None else z
+        self.a_neg = np.minimum(sp.alpha_lo, 0.0) if sp is not None else z
+        self.b_pos = np.maximum(sp.beta_hi, 0.0) if sp is not None else z
+        self.b_neg = np.minimum(sp.beta_lo, 0.0) if sp is not None else z
+        self.has_rates = sp is not None
+        self.d_a, self.d_b, self.d_g = rows.deltas(model)
+        self.evaluations = 0
+        self._c: float | None = None
+        self._rb: tuple[FloatArray, FloatArray] | None = None
 
+    def rigid(self, c: float) -> tuple[FloatArray, FloatArray]:
+        """Exact rigid-body + rotor + viscous envelope at the reference samples, factor c."""
+        if self._c != c or self._rb is None:
+            r = exact_bounds(self.m_nc, self.q, c * self.qd, c * c * self.qdd,
+                             c * c * self.qdd)
+            ref = self.rows.ref
+            self._c, self._rb = c, (r.lower[:, ref], r.upper[:, ref])
+            self.evaluations += 1
+        return self._rb
 
-def envelope_at(model: RobotModel, q: FloatArray, qd: FloatArray, qdd: FloatArray, c: float,
-                coulomb_c: tuple[float, float] | None = None) -> _Exact:
-    """Exact envelope at factor ``c`` (rigid body, rotor, viscous), plus Coulomb friction
-    and disturbance over the factors ``coulomb_c`` (default: just ``c``)."""
-    m_nc = model.with_terms(coulomb=False, disturbance=False)
-    e = exact_bounds(m_nc, q, c * qd, c * c * qdd, c * c * qdd)
-    lo_c, hi_c = coulomb_c if coulomb_c is not None else (c, c)
-    fr = _coulomb_over(model, qd, lo_c, hi_c)
-    tot = IArray(e.lower, e.upper) + fr
-    return _Exact(c, tot.lo, tot.hi)
+    def over(self, c_a: float, c_b: float) -> tuple[FloatArray, FloatArray]:
+        """(lower, upper) (n, R) valid for every factor in ``[c_a, c_b]`` and every state
+        of each row."""
+        if c_b != c_a and not self.has_rates:
+            raise ValueError("_Bounds without split parts: single factors only")
+        lo, hi = self.rigid(c_a)
+        d2 = c_b * c_b - c_a * c_a
+        d1 = c_b - c_a
+        fr = _coulomb_over(self.model, self.rows, c_a, c_b)
+        grow = c_b * c_b * self.d_a + c_b * self.d_b + self.d_g
+        upper = up(hi + d2 * self.a_pos + d1 * self.b_pos + grow) + fr.hi
+        lower = down(lo + d2 * self.a_neg + d1 * self.b_neg - grow) + fr.lo
+        return down(lower), up(upper)
 
 
 @dataclass(frozen=True)
 class Margins:
-    """Worst margin per joint (configured order) over the samples, N·m: ``min(limit_hi -
-    upper, lower - limit_lo)``; negative means a violation."""
+    """Worst margin per joint (configured order) over the rows, N·m: ``min(limit_hi -
+    upper, lower - limit_lo)``; negative means a violation. ``time`` is the reference
+    sample of the worst row (original time, s)."""
 
     per_joint: tuple[float, ...]
     joint: str
@@ -206,15 +334,15 @@ class Margins:
 
 
 def margins(model: RobotModel, traj: Trajectory, lim: JointLimits, lower: FloatArray,
-            upper: FloatArray) -> Margins:
+            upper: FloatArray, rows: Rows) -> Margins:
     m_hi = lim.torque[:, 1:2] - upper
     m_lo = lower - lim.torque[:, 0:1]
     m = np.minimum(m_hi, m_lo)
     per = m.min(axis=1)
-    i, t = np.unravel_index(int(np.argmin(m)), m.shape)
-    side = "upper" if m_hi[i, t] <= m_lo[i, t] else "lower"
+    i, r = np.unravel_index(int(np.argmin(m)), m.shape)
+    side = "upper" if m_hi[i, r] <= m_lo[i, r] else "lower"
     return Margins(tuple(float(per[model.perm[k]]) for k in range(model.n)),
-                   model.chain.names[i], float(traj.time[t]), side)
+                   model.chain.names[i], float(traj.time[rows.ref[r]]), side)
 
 
 @dataclass(frozen=True)
@@ -240,79 +368,69 @@ class UniformResult:
 
 
 def _largest_factor(model: RobotModel, traj: Trajectory, lim: JointLimits, method: str,
-                    rel_tol: float) -> tuple[float, float, _Exact, int]:
+                    rel_tol: float, rows: Rows) -> tuple[float, float, _Bounds]:
     q, qd, qdd = _model_arrays(model, traj)
-    sp = split_parts(model, q, qd, qdd)
-    _check_feasible(model, traj, sp, lim)
+    sp = split_parts(model, q, qd, qdd, rows)
+    _check_feasible(model, traj, sp, lim, rows)
     c_split = float(np.min(split_factor(sp, lim)))
     if not np.isfinite(c_split):
         raise IacliError("scale: no limit binds at any speed (is the trajectory moving?)")
     while not _split_ok(sp, lim, c_split):
         c_split *= 1.0 - 1e-9
+    bounds = _Bounds(model, q, qd, qdd, rows, sp)
     if method == "split":
-        return c_split, c_split, envelope_at(model, q, qd, qdd, c_split), 0
-    a_pos = np.maximum(sp.alpha_hi, 0.0)
-    b_pos = np.maximum(sp.beta_hi, 0.0)
-    a_neg = np.minimum(sp.alpha_lo, 0.0)
-    b_neg = np.minimum(sp.beta_lo, 0.0)
-    m_nc = model.with_terms(coulomb=False, disturbance=False)
+        return c_split, c_split, bounds
 
-    def rigid(c: float) -> tuple[FloatArray, FloatArray]:
-        r = exact_bounds(m_nc, q, c * qd, c * c * qdd, c * c * qdd)
-        return r.lower, r.upper
+    def safe(c_a: float, c_b: float) -> bool:
+        lo, hi = bounds.over(c_a, c_b)
+        return bool(np.all(hi <= lim.torque[:, 1:2]) and np.all(lo >= lim.torque[:, 0:1]))
 
     c_lo = c_split
-    rb_lo, rb_hi = rigid(c_lo)
-    evals = 1
     h = 0.05 * c_lo
     while h > rel_tol * c_lo:
-        # every factor in [c_lo, c_hi] is safe if this bound holds (module docstring)
-        c_hi = c_lo + h
-        fr = _coulomb_over(model, qd, c_lo, c_hi)
-        d2 = c_hi * c_hi - c_lo * c_lo
-        d1 = c_hi - c_lo
-        up_b = up(rb_hi + d2 * a_pos + d1 * b_pos) + fr.hi
-        lo_b = down(rb_lo + d2 * a_neg + d1 * b_neg) + fr.lo
-        if np.all(up_b <= lim.torque[:, 1:2]) and np.all(lo_b >= lim.torque[:, 0:1]):
-            c_lo = c_hi
-            rb_lo, rb_hi = rigid(c_lo)
-            evals += 1
+        # every factor in [c_lo, c_lo + h] is proven safe before the prefix grows
+        if safe(c_lo, c_lo + h):
+            c_lo += h
             h *= 2.0
         else:
             h *= 0.5
-    cur = envelope_at(model, q, qd, qdd, c_lo)
-    return c_lo, c_split, cur, evals
+    return c_lo, c_split, bounds
 
 
 def uniform_scale(model: RobotModel, traj: Trajectory, method: str = "exact",
-                  rel_tol: float = 1e-4) -> UniformResult:
+                  rel_tol: float = 1e-4, rows: Rows | None = None) -> UniformResult:
     """Robust uniform scaling factor of ``traj`` for ``model``'s box and limits.
 
     ``method`` is ``"exact"`` or ``"split"``; ``rel_tol`` the relative resolution of the
-    exact search. Also computes the traditional factor for the nominal parameters and the
-    worst margins under the box at both factors. Raises :class:`InfeasibleError` when the
-    motion is infeasible at any speed.
+    exact search; ``rows`` what the guarantee covers (default: the samples; see
+    :func:`slab_rows` for whole time slabs). Also computes the traditional factor for the
+    nominal parameters and the worst margins under the box at both factors. Raises
+    :class:`InfeasibleError` when the motion is infeasible at any speed.
     """
     if method not in ("exact", "split"):
         raise IacliError(f"scale: unknown method {method!r} (exact, split)")
+    qd = _model_arrays(model, traj)[1]
+    rows = rows if rows is not None else Rows.samples(qd)
     lim = JointLimits.from_model(model)
-    c, c_split, env, evals = _largest_factor(model, traj, lim, method, rel_tol)
-    nominal = model.nominal_model()
+    c, c_split, bounds = _largest_factor(model, traj, lim, method, rel_tol, rows)
     try:
-        c_nom, _, _, _ = _largest_factor(nominal, traj, lim, "exact", rel_tol)
+        c_nom, _, _ = _largest_factor(model.nominal_model(), traj, lim, "exact", rel_tol, rows)
     except InfeasibleError:
         c_nom = float("nan")
-    q, qd, qdd = _model_arrays(model, traj)
-    at_c = margins(model, traj, lim, env.lower, env.upper)
-    if np.isfinite(c_nom):
-        e_nom = envelope_at(model, q, qd, qdd, c_nom)
-        at_nom = margins(model, traj, lim, e_nom.lower, e_nom.upper)
-    else:
-        at_nom = at_c
+    at_c = margins(model, traj, lim, *bounds.over(c, c), rows)
+    at_nom = (margins(model, traj, lim, *bounds.over(c_nom, c_nom), rows)
+              if np.isfinite(c_nom) else at_c)
     log.info("scale: c = %.6g (%s, split %.6g, nominal %.6g, %d envelope evaluations)", c,
-             method, c_split, c_nom, evals)
+             method, c_split, c_nom, bounds.evaluations)
     return UniformResult(method, c, c_split, c_nom, traj.duration, at_c, at_nom,
-                         evaluations=evals, limit_source=lim.source)
+                         guarantee=rows.kind, evaluations=bounds.evaluations,
+                         limit_source=lim.source)
+
+
+def envelope_at(model: RobotModel, q: FloatArray, qd: FloatArray, qdd: FloatArray,
+                c: float) -> tuple[FloatArray, FloatArray]:
+    """Exact envelope (lower, upper) (n, T) of the scaled motion at its samples, factor c."""
+    return _Bounds(model, q, qd, qdd, Rows.samples(qd), None).over(c, c)
 
 
 def scaled_trajectory(traj: Trajectory, c: float) -> Trajectory:

@@ -67,10 +67,14 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class Limits:
-    """Actuator limits per configured joint (N·m or N; A for current)."""
+    """Limits per configured joint: actuator torque (N·m or N) and current (A), and the
+    optional kinematic limits for scaling, velocity (rad/s or m/s) and acceleration
+    (rad/s^2 or m/s^2)."""
 
     torque: tuple[Interval, ...] | None
     current: tuple[Interval, ...] | None
+    velocity: tuple[Interval, ...] | None = None
+    acceleration: tuple[Interval, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -477,10 +481,24 @@ def parse_config(data: Any, path: Path) -> Config:
     def zeros() -> tuple[Interval, ...]:
         return tuple(Interval(0.0, 0.0) for _ in joints)
 
-    limits_m = ctx.mapping(top.get("limits"), "limits", ("torque", "current"))
+    limits_m = ctx.mapping(top.get("limits"), "limits",
+                           ("torque", "current", "velocity", "acceleration"))
     torque_lim = jmap(limits_m.get("torque"), "limits.torque", None)
     current_lim = jmap(limits_m.get("current"), "limits.current", None)
-    for name, lim in (("torque", torque_lim), ("current", current_lim)):
+    vel_obj = limits_m.get("velocity")
+    if vel_obj == "urdf":
+        missing = [j for j in joints if info.joints[j].velocity is None]
+        if missing:
+            raise ctx.fail("limits.velocity", f"urdf: no <limit velocity> for "
+                           f"{', '.join(missing)}")
+        vel_lim: tuple[Interval, ...] | None = tuple(
+            Interval(-float(info.joints[j].velocity or 0.0), float(info.joints[j].velocity or 0.0))
+            for j in joints)
+    else:
+        vel_lim = jmap(vel_obj, "limits.velocity", None)
+    acc_lim = jmap(limits_m.get("acceleration"), "limits.acceleration", None)
+    for name, lim in (("torque", torque_lim), ("current", current_lim), ("velocity", vel_lim),
+                      ("acceleration", acc_lim)):
         for j, iv in zip(joints, lim or (), strict=False):
             if not iv.lo < iv.hi:
                 raise ctx.fail(f"limits.{name}.{j}", f"expected [lower, upper] with lower < "
@@ -524,7 +542,7 @@ def parse_config(data: Any, path: Path) -> Config:
     return Config(
         path=path,
         robot=RobotConfig(urdf_path, joints, tuple(locked), gravity),
-        limits=Limits(torque_lim, current_lim),
+        limits=Limits(torque_lim, current_lim, vel_lim, acc_lim),
         terms=terms,
         links=tuple(links),
         payloads=payloads,

@@ -196,7 +196,7 @@ MUTATIONS = [
         id="unknown-key-payload"),
     pytest.param(
         lambda d: set_in(d, "limits.voltage", {"all": [-48, 48]}), "limits.voltage",
-        "unknown key (allowed: torque, current)",
+        "unknown key (allowed: torque, current, velocity, acceleration)",
         id="unknown-key-limits"),
     # joints in per-joint maps
     pytest.param(

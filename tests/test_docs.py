@@ -41,7 +41,7 @@ def test_every_config_key_is_documented() -> None:
             "torque_per_amp", "rotor_inertia", "viscous", "coulomb", "coulomb_extra",
             "zero_velocity_band", "links", "payload", "mass", "com", "inertia", "scale",
             "link", "name", "type", "q0", "qf", "duration", "waypoints", "durations",
-            "samples", "dt", *config.INERTIA_KEYS]
+            "samples", "dt", "velocity", "acceleration", *config.INERTIA_KEYS]
     spans = " ".join(re.findall(r"`([^`]+)`", doc))
     missing = [k for k in keys if not re.search(rf"(?<![\w]){k}(?![\w])", spans)]
     assert not missing, missing

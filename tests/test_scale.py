@@ -300,3 +300,32 @@ def test_slab_guarantee_rechecked_between_samples() -> None:
                                                             lim.torque[:, 0] - tot))))
     pm.inertias[body.joint + 1] = base
     assert worst <= 0.0, worst
+
+
+def test_velocity_and_acceleration_limits(tmp_path: Path) -> None:
+    """URDF velocity limits (1.257 rad/s) bind before the currents on the LWA-4P quintic:
+    joint 5 moves pi rad in 5 s, peak 1.875 pi / 5 rad/s."""
+    data: dict[str, Any] = {
+        "robot": {"urdf": str(ROOT / "samples" / "lwa4p" / "lwa4p.urdf")},
+        "limits": {"torque": {"all": [-64, 64], "arm_5_joint": [-19, 19],
+                              "arm_6_joint": [-19, 19]}, "velocity": "urdf"},
+        "trajectory": {"type": "quintic", "q0": [0.785, -0.785, 0, -0.785, 1.571, -0.785],
+                       "qf": [-0.785, 0.785, 0, 0.785, -1.571, -2.356], "duration": 5.0,
+                       "samples": 501},
+    }
+    path = write_config(tmp_path, data)
+    result = runner.invoke(app, ["scale", str(path), "--format", "json"])
+    assert result.exit_code == 0, result.stderr
+    rep = json.loads(result.stdout)
+    peak = 1.875 * 3.142 / 5.0
+    assert rep["c"] == pytest.approx(1.257 / peak, rel=2e-3)
+    assert rep["critical"]["limit"] == "velocity"
+    assert rep["critical"]["joint"] == "arm_5_joint"
+    # the scaled peak velocity respects the limit, on the samples and between them
+    data["limits"]["acceleration"] = {"all": [-0.5, 0.5]}
+    path = write_config(tmp_path, data, "acc.yaml")
+    rep = json.loads(runner.invoke(app, ["scale", str(path), "--format", "json"]).stdout)
+    assert rep["critical"]["limit"] == "acceleration"
+    # quintic peak acceleration 10 / sqrt(3) * dq / T^2
+    peak_acc = 10 / np.sqrt(3) * 3.142 / 25.0
+    assert rep["c"] == pytest.approx(np.sqrt(0.5 / peak_acc), rel=2e-3)

@@ -361,6 +361,10 @@ class UniformResult:
     guarantee: str = GUARANTEE_SAMPLES
     evaluations: int = 0
     limit_source: tuple[str, ...] = field(default=())
+    kinematic: tuple[str, str, float] | None = None
+    """(joint, "velocity" | "acceleration", time) when a kinematic limit binds instead."""
+    c_kinematic: float = float("inf")
+    """Largest factor allowed by the velocity and acceleration limits alone."""
 
     @property
     def scaled_duration(self) -> float:
@@ -412,9 +416,13 @@ def uniform_scale(model: RobotModel, traj: Trajectory, method: str = "exact",
     qd = _model_arrays(model, traj)[1]
     rows = rows if rows is not None else Rows.samples(qd)
     lim = JointLimits.from_model(model)
+    c_kin, kin_what = kinematic_factor(model, traj, rows)
     c, c_split, bounds = _largest_factor(model, traj, lim, method, rel_tol, rows)
+    kin_binds = c_kin < c
+    c, c_split = min(c, c_kin), min(c_split, c_kin)
     try:
         c_nom, _, _ = _largest_factor(model.nominal_model(), traj, lim, "exact", rel_tol, rows)
+        c_nom = min(c_nom, c_kin)
     except InfeasibleError:
         c_nom = float("nan")
     at_c = margins(model, traj, lim, *bounds.over(c, c), rows)
@@ -424,7 +432,41 @@ def uniform_scale(model: RobotModel, traj: Trajectory, method: str = "exact",
              method, c_split, c_nom, bounds.evaluations)
     return UniformResult(method, c, c_split, c_nom, traj.duration, at_c, at_nom,
                          guarantee=rows.kind, evaluations=bounds.evaluations,
-                         limit_source=lim.source)
+                         limit_source=lim.source, kinematic=kin_what if kin_binds else None,
+                         c_kinematic=c_kin)
+
+
+def kinematic_factor(model: RobotModel, traj: Trajectory, rows: Rows
+                     ) -> tuple[float, tuple[str, str, float]]:
+    """Largest c with ``c qd`` within ``limits.velocity`` and ``c^2 qdd`` within
+    ``limits.acceleration`` over every row (inf without such limits), and where it binds."""
+    cfg = model.config
+    best = (float("inf"), ("", "", 0.0))
+    qdd = _model_arrays(model, traj)[2]
+    ref = rows.ref
+    dqdd = rows.dqdd if rows.dqdd is not None else np.zeros((model.n, len(ref)))
+    boxes = {
+        "velocity": (rows.qd_lo, rows.qd_hi, 1),
+        "acceleration": (qdd[:, ref] - dqdd, qdd[:, ref] + dqdd, 2),
+    }
+    for kind, (lo_b, hi_b, power) in boxes.items():
+        lims = getattr(cfg.limits, kind)
+        if lims is None:
+            continue
+        for k, iv in enumerate(lims):
+            i = model.perm[k]
+            with np.errstate(divide="ignore", over="ignore"):
+                # c^power * x <= hi for x > 0 and >= lo for x < 0
+                r_hi = np.where(hi_b[i] > 0, iv.hi / hi_b[i], np.inf) if iv.hi > 0 else \
+                    np.where(hi_b[i] > 0, 0.0, np.inf)
+                r_lo = np.where(lo_b[i] < 0, iv.lo / lo_b[i], np.inf) if iv.lo < 0 else \
+                    np.where(lo_b[i] < 0, 0.0, np.inf)
+            r = np.minimum(r_hi, r_lo) ** (1.0 / power)
+            j = int(np.argmin(r))
+            c = float(r[j]) * (1.0 - 1e-12)
+            if c < best[0]:
+                best = (c, (cfg.joints[k], kind, float(traj.time[ref[j]])))
+    return best
 
 
 def envelope_at(model: RobotModel, q: FloatArray, qd: FloatArray, qdd: FloatArray,

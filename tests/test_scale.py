@@ -329,3 +329,60 @@ def test_velocity_and_acceleration_limits(tmp_path: Path) -> None:
     # quintic peak acceleration 10 / sqrt(3) * dq / T^2
     peak_acc = 10 / np.sqrt(3) * 3.142 / 25.0
     assert rep["c"] == pytest.approx(np.sqrt(0.5 / peak_acc), rel=2e-3)
+
+
+def test_topp_never_slower_and_rechecked(tmp_path: Path) -> None:
+    """Robust TOPP: faster than robust uniform scaling, its output within the limits at
+    dense samples (ratio <= 1), and re-checked with box vertices through pinocchio."""
+    from iacli.scaling.topp import topp_scale
+
+    model, traj = _lwa_traj()
+    uni = uniform_scale(model, traj, "exact")
+    res = topp_scale(model, traj, uni.c)
+    assert not res.used_uniform
+    assert res.trajectory.duration <= uni.scaled_duration
+    assert res.max_ratio <= 1.0
+    out = res.trajectory
+    assert out.q[0] == pytest.approx(traj.q[0]) and out.q[-1] == pytest.approx(traj.q[-1])
+    lim = JointLimits.from_model(model)
+    pm = model.pin_model
+    pd = pm.createData()
+    body = model.uncertain_bodies[0]
+    jb = model.joint_box
+    assert body.inertia_scale is not None
+    base = pin.Inertia(pm.inertias[body.joint + 1])
+    worst = -np.inf
+    inv = np.argsort(model.perm)
+    for m in (body.mass.lo, body.mass.hi):
+        for cz in (body.com[2, 0], body.com[2, 1]):
+            for s in (body.inertia_scale.lo, body.inertia_scale.hi):
+                c = np.array([body.com[0, 0], body.com[1, 0], cz])
+                pm.inertias[body.joint + 1] = pin.Inertia(float(m), c, s * sym_from6(body.ic_ref))
+                pm.armature = jb.rotor[:, 0]
+                for t in range(0, len(out.time), 3):
+                    qdm = out.qd[t, inv]
+                    tau = pin.rnea(pm, pd, model.to_pin_q(out.q[t, inv]), qdm, out.qdd[t, inv])
+                    for sgn in (1.0, -1.0):
+                        tot = tau + jb.viscous[:, 0] * qdm + jb.coulomb[:, 0] * np.where(
+                            np.abs(qdm) < 1e-12, sgn, np.sign(qdm))
+                        worst = max(worst, float(np.max(np.maximum(tot - lim.torque[:, 1],
+                                                                    lim.torque[:, 0] - tot))))
+    pm.inertias[body.joint + 1] = base
+    assert worst <= 1e-9, worst
+
+
+def test_topp_cli(tmp_path: Path) -> None:
+    cfg = ROOT / "configs" / "lwa4p_payload.yaml"
+    result = runner.invoke(app, ["scale", str(cfg), "--method", "topp", "--format", "json",
+                                 "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.stderr
+    rep = json.loads(result.stdout)
+    assert rep["method"] == "topp"
+    assert rep["topp"]["over_uniform"] < 1.0
+    assert rep["topp"]["max_torque_over_limit"] <= 1.0
+    from iacli.trajectory import read_trajectory_csv
+
+    out = read_trajectory_csv(tmp_path / "trajectory.csv", ("arm_1_joint", "arm_2_joint",
+                                                            "arm_3_joint", "arm_4_joint",
+                                                            "arm_5_joint", "arm_6_joint"))
+    assert out.duration == pytest.approx(rep["duration"]["after"])

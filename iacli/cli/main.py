@@ -149,6 +149,7 @@ def bounds(
 class ScaleMethod(str, Enum):
     EXACT = "exact"
     SPLIT = "split"
+    TOPP = "topp"
 
 
 class OutputFormat(str, Enum):
@@ -167,8 +168,9 @@ def scale(
         "--trajectory", "-t", metavar="TRAJ.csv",
         help="Trajectory CSV; default: the config's trajectory: section.")] = None,
     method: Annotated[ScaleMethod, typer.Option(
-        help="exact: largest factor for the exact envelope; split: the paper's "
-        "c^2[tau_a] + c[tau_b] + [tau_p] with the correct root rule.")] = ScaleMethod.EXACT,
+        help="exact: largest uniform factor for the exact envelope; split: the paper's "
+        "c^2[tau_a] + c[tau_b] + [tau_p] with the correct root rule; topp: robust "
+        "time-optimal retiming of the same path (TOPP-RA).")] = ScaleMethod.EXACT,
     fmt: Annotated[OutputFormat, typer.Option("--format", help="stdout format.")
                    ] = OutputFormat.table,
     out: Annotated[Path | None, typer.Option(
@@ -228,7 +230,8 @@ def scale(
         rows = slab_rows(model, traj, waypoint_slabs(cfg.trajectory.waypoints,
                                                      cfg.trajectory.durations, traj.time))
     try:
-        res = uniform_scale(model, traj, method.value, rows=rows)
+        res = uniform_scale(model, traj, "split" if method is ScaleMethod.SPLIT else "exact",
+                            rows=rows)
     except InfeasibleError as exc:
         if fmt is OutputFormat.json:
             typer.echo(json.dumps({"command": "scale", "feasible": False, "message": str(exc),
@@ -237,6 +240,28 @@ def scale(
         typer.echo(f"iacli: {exc}", err=True)
         raise typer.Exit(EXIT_INFEASIBLE) from None
     rep = {"feasible": True, **scale_report(model, res, inputs, source, len(traj.time))}
+    out_traj = scaled_trajectory(traj, res.c)
+    if method is ScaleMethod.TOPP:
+        from iacli.scaling.topp import topp_scale
+
+        tres = topp_scale(model, traj, res.c)
+        out_traj = tres.trajectory
+        rep["method"] = "topp"
+        rep["topp"] = {
+            "duration": tres.trajectory.duration,
+            "duration_topp": tres.duration_topp,
+            "uniform_duration": tres.uniform_duration,
+            "over_uniform": tres.trajectory.duration / tres.uniform_duration,
+            "used_uniform": tres.used_uniform,
+            "max_torque_over_limit": None if tres.used_uniform else tres.max_ratio,
+            "recheck_samples": tres.recheck_samples,
+            "gridpoints": tres.gridpoints,
+            "iterations": tres.iterations,
+            "guarantee": "the retimed motion is re-checked with the exact envelope at "
+                         f"{tres.recheck_samples} dense samples" if not tres.used_uniform
+                         else "TOPP was not faster: the robust uniform result is kept",
+        }
+        rep["duration"]["after"] = tres.trajectory.duration
     if fmt is OutputFormat.json:
         typer.echo(json.dumps(rep, indent=2))
     else:
@@ -245,7 +270,7 @@ def scale(
         with atomic_open(out / "report.json") as fh:
             json.dump(rep, fh, indent=2)
             fh.write("\n")
-        frame = trajectory_frame(scaled_trajectory(traj, res.c))
+        frame = trajectory_frame(out_traj)
         with atomic_open(out / "trajectory.csv") as fh:
             frame.to_csv(fh, index=False, float_format="%.17g")  # type: ignore[attr-defined]
 

@@ -90,16 +90,26 @@ def scale_table(rep: dict[str, Any]) -> str:
     nom_c = f"{nom:.4f}" if nom else "-"
     nom_d = f"{d['nominal']:.3f}" if d["nominal"] else "-"
     split_d = d["before"] / rep["c_split"]
+    uniform = "uniform factors" if rep["method"] == "topp" else "guarantee"
     lines = [
-        f"method: {rep['method']}; guarantee: {rep['guarantee']['text']}",
+        f"method: {rep['method']}; {uniform}: {rep['guarantee']['text']}",
         "",
         f"{'':<24}{'nominal model':>16}{'robust (split)':>16}{'robust':>12}",
         f"{'factor c':<24}{nom_c:>16}{rep['c_split']:>16.4f}{rep['c']:>12.4f}",
-        f"{'duration [s]':<24}{nom_d:>16}{split_d:>16.3f}{d['after']:>12.3f}   "
+        f"{'duration [s]':<24}{nom_d:>16}{split_d:>16.3f}{d['before'] / rep['c']:>12.3f}   "
         f"(unscaled {d['before']:.3f})",
     ]
     if rep["robust_over_nominal"]:
         lines.append(f"robust / nominal: {rep['robust_over_nominal']:.3f}")
+    if "topp" in rep:
+        tp = rep["topp"]
+        if tp["used_uniform"]:
+            lines.append("topp: not faster than robust uniform scaling; uniform result kept")
+        else:
+            lines.append(f"topp (robust, time-optimal): duration {tp['duration']:.3f} s = "
+                         f"{tp['over_uniform']:.3f} x robust uniform; max torque/limit "
+                         f"{tp['max_torque_over_limit']:.6f} at {tp['recheck_samples']} "
+                         "dense samples")
     c = rep["critical"]
     lines += [
         f"critical: {c['joint']}, {c['side']} {c['limit']} limit, at t = {c['time']:.4g} s "

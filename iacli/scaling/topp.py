@@ -1,0 +1,209 @@
+"""Robust time-optimal path parameterisation (``iacli scale --method topp``).
+
+The geometric path ``q(s)`` is kept and the timing ``s(t)`` is chosen freely. Along the
+path ``tau = a(s) sdd + b(s) sd^2 + c(s)`` with interval coefficients from the exact
+engine over the parameter box (each enclosed exactly, combined as independent intervals):
+
+* ``a = M(q) q' + K_r^2 I_m q'`` (inertia, rotor),
+* ``b = M(q) q'' + C(q, q') q' + K_r^2 I_m q''``,
+* ``c = g(q)`` + Coulomb friction (sign of ``q'``; at the two ends, at rest, the whole
+  static interval) + disturbance,
+* viscous friction ``F_v q' sd`` is bounded with ``sd <= (lam + sd^2 / lam) / 2`` (any
+  ``lam > 0``) and goes into ``b`` and ``c``.
+
+With ``u = sdd`` (either sign) and ``x = sd^2 >= 0`` each joint gives four linear rows
+(no split by the sign of ``u``): ``a_hi u + b_hi x + c_hi <= tau+``,
+``a_lo u + b_hi x + c_hi <= tau+``, ``a_lo u + b_lo x + c_lo >= tau-``,
+``a_hi u + b_lo x + c_lo >= tau-``. toppra (TOPP-RA, constant-acceleration
+parametriser) solves the time-optimal problem with these rows and the velocity and
+acceleration limits. The output is re-checked with the exact envelope at dense samples;
+if the largest torque / limit ratio exceeds 1 (the solver sees the rows only at its grid
+points), the limits are tightened by that ratio and the problem is solved again. Robust
+uniform scaling is one point of the same feasible set, so the result is never slower:
+if it were, the uniform result is returned.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iacli.dynamics.exact import exact_bounds
+from iacli.dynamics.model import RobotModel
+from iacli.errors import IacliError
+from iacli.scaling.uniform import JointLimits, Rows, _coulomb_any_speed
+from iacli.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ToppResult:
+    """Durations in s; ``max_ratio`` the largest torque/limit ratio found by the dense
+    re-check of the returned motion (<= 1); ``trajectory`` the retimed motion (configured
+    joint order)."""
+
+    duration: float
+    duration_topp: float
+    uniform_duration: float
+    max_ratio: float
+    used_uniform: bool
+    iterations: int
+    gridpoints: int
+    recheck_samples: int
+    trajectory: Trajectory
+
+
+def geometric_path(points: FloatArray) -> tuple[Any, FloatArray]:
+    """A spline through ``points`` (K, n) (model order) with chord-length parameter in
+    [0, 1]; repeated consecutive points are dropped. Returns (path, parameters)."""
+    import toppra as ta
+
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-12])
+    pts = points[keep]
+    if len(pts) < 2:
+        raise IacliError("scale --method topp: the path does not move")
+    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    ss = chord / chord[-1]
+    return ta.SplineInterpolator(ss, pts), ss
+
+
+def _coefficients(model: RobotModel, path: Any, grid: FloatArray, lam: float
+                  ) -> tuple[FloatArray, ...]:
+    q = np.asarray(path(grid)).T
+    qs = np.asarray(path(grid, 1)).T
+    qss = np.asarray(path(grid, 2)).T
+    m_alpha = model.with_terms(gravity=False, viscous=False, coulomb=False, disturbance=False)
+    zero = np.zeros_like(q)
+    a = exact_bounds(m_alpha, q, zero, qs, qs)
+    b = exact_bounds(m_alpha, q, qs, qss, qss)
+    m_grav = model.with_terms(rotor=False, viscous=False, coulomb=False, disturbance=False)
+    g = exact_bounds(m_grav, q, zero, zero, zero)
+    # Coulomb with the sign of q' while moving; at the ends the motion is at rest (sd = 0),
+    # where static friction can take any value in [-F_c, F_c]
+    qs_lo, qs_hi = qs.copy(), qs.copy()
+    for end in (0, -1):
+        qs_lo[:, end], qs_hi[:, end] = -np.abs(qs[:, end]), np.abs(qs[:, end])
+    fr = _coulomb_any_speed(model, Rows("samples", np.arange(qs.shape[1]), qs_lo, qs_hi))
+    jb = model.joint_box
+    v_hi = np.maximum(np.maximum(jb.viscous[:, 0:1] * qs, jb.viscous[:, 1:2] * qs), 0.0)
+    v_lo = np.minimum(np.minimum(jb.viscous[:, 0:1] * qs, jb.viscous[:, 1:2] * qs), 0.0)
+    # F_v q' sd within [v_lo, v_hi] * sd and sd <= lam / 2 + x / (2 lam)
+    b_hi = b.upper + v_hi / (2 * lam)
+    b_lo = b.lower + v_lo / (2 * lam)
+    c_hi = g.upper + fr.hi + v_hi * lam / 2
+    c_lo = g.lower + fr.lo + v_lo * lam / 2
+    # tiny relative slack: the solver's own rounding
+    pad = 1e-9
+    return (a.lower, a.upper, b_lo - pad * np.abs(b_lo), b_hi + pad * np.abs(b_hi),
+            c_lo - pad * np.abs(c_lo), c_hi + pad * np.abs(c_hi))
+
+
+def _constraint(model: RobotModel, coeffs: tuple[FloatArray, ...], tau: FloatArray) -> Any:
+    import toppra.constraint as tc
+
+    a_lo, a_hi, b_lo, b_hi, c_lo, c_hi = coeffs
+    hi, lo = tau[:, 1:2], tau[:, 0:1]
+    a = np.concatenate([a_hi, a_lo, -a_lo, -a_hi]).T
+    b = np.concatenate([b_hi, b_hi, -b_lo, -b_lo]).T
+    c = np.concatenate([c_hi - hi, c_hi - hi, lo - c_lo, lo - c_lo]).T
+    m = a.shape[1]
+
+    class IntervalTorque(tc.LinearConstraint):  # type: ignore[misc]
+        def __init__(self) -> None:
+            super().__init__()
+            # rows at both ends of every grid interval (with that interval's sdd): the
+            # deceleration into the last grid point is constrained too
+            self.discretization_type = tc.DiscretizationType.Interpolation
+            self.identical = True
+            self.dof = model.n
+            self._format_string = "    interval torque rows (4 per joint)\n"
+
+        def compute_constraint_params(self, path: Any, gridpoints: Any, *args: Any,
+                                      **kwargs: Any) -> tuple[Any, ...]:
+            return tc.canlinear_colloc_to_interpolate(a, b, c, np.eye(m), np.zeros(m), None,
+                                                      None, np.asarray(gridpoints),
+                                                      identical=True)
+
+    return IntervalTorque()
+
+
+def topp_scale(model: RobotModel, traj: Trajectory, uniform_c: float, *,
+               gridpoints: int = 200, recheck: int = 2000, max_iter: int = 6) -> ToppResult:
+    """Robust time-optimal retiming of ``traj``'s path (see module docstring).
+
+    ``uniform_c`` is the robust uniform factor (for the never-slower comparison and the
+    viscous bound); ``gridpoints`` the TOPP-RA grid; ``recheck`` the dense samples.
+    """
+    import toppra.algorithm as algo
+    import toppra.constraint as tc
+
+    inv = np.argsort(model.perm)
+    points = traj.q[:, inv]
+    path, _ = geometric_path(points)
+    grid = np.linspace(0.0, 1.0, gridpoints + 1)
+    lim = JointLimits.from_model(model)
+    uniform_duration = traj.duration / uniform_c
+    lam = 1.0 / max(uniform_duration, 1e-9)  # about the mean path speed of the uniform motion
+    coeffs = _coefficients(model, path, grid, lam)
+    extra = []
+    cfg = model.config
+    if cfg.limits.velocity is not None:
+        v = np.zeros((model.n, 2))
+        for k, iv in enumerate(cfg.limits.velocity):
+            v[model.perm[k]] = (iv.lo, iv.hi)
+        extra.append(tc.JointVelocityConstraint(v))
+    if cfg.limits.acceleration is not None:
+        acc = np.zeros((model.n, 2))
+        for k, iv in enumerate(cfg.limits.acceleration):
+            acc[model.perm[k]] = (iv.lo, iv.hi)
+        extra.append(tc.JointAccelerationConstraint(acc))
+    tau = lim.torque.copy()
+    best: tuple[float, Any, float] | None = None
+    for it in range(1, max_iter + 1):
+        cons = [_constraint(model, coeffs, tau), *extra]
+        inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        out = inst.compute_trajectory(0.0, 0.0)
+        if out is None:
+            log.warning("topp: TOPP-RA found no parameterisation (iteration %d)", it)
+            break
+        ratio = _recheck(model, out, recheck, lim)
+        log.info("topp: iteration %d, duration %.4g s, max torque/limit %.6f", it,
+                 out.duration, ratio)
+        if ratio <= 1.0:
+            best = (float(out.duration), out, ratio)
+            break
+        # tighten the torque limits by the ratio seen, then solve again
+        tau = tau / (ratio * (1.0 + 1e-3))
+    if best is None or best[0] > uniform_duration:
+        from iacli.scaling.uniform import scaled_trajectory
+
+        uni = scaled_trajectory(traj, uniform_c)
+        return ToppResult(traj.duration, best[0] if best else float("nan"), uniform_duration,
+                          float("nan"), True, it, gridpoints, recheck, uni)
+    duration, out, ratio = best
+    ts = np.linspace(0.0, duration, len(traj.time))
+    q = np.asarray(out(ts))[:, model.perm]
+    qd = np.asarray(out(ts, 1))[:, model.perm]
+    qdd = np.asarray(out(ts, 2))[:, model.perm]
+    retimed = Trajectory(ts, q, qd, qdd, traj.joints)
+    return ToppResult(traj.duration, duration, uniform_duration, ratio, False, it, gridpoints,
+                      recheck, retimed)
+
+
+def _recheck(model: RobotModel, out: Any, samples: int, lim: JointLimits) -> float:
+    """Largest torque / limit ratio of the exact envelope along ``out`` (dense samples)."""
+    ts = np.linspace(0.0, float(out.duration), samples)
+    q = np.asarray(out(ts)).T
+    qd = np.asarray(out(ts, 1)).T
+    qdd = np.asarray(out(ts, 2)).T
+    e = exact_bounds(model, q, qd, qdd, qdd)
+    hi, lo = lim.torque[:, 1:2], lim.torque[:, 0:1]
+    r_hi = np.where(hi > 0, e.upper / hi, np.where(e.upper > hi, np.inf, 0.0))
+    r_lo = np.where(lo < 0, e.lower / lo, np.where(e.lower < lo, np.inf, 0.0))
+    return float(np.max(np.maximum(r_hi, r_lo)))

@@ -126,9 +126,10 @@ def _constraint(model: RobotModel, coeffs: tuple[FloatArray, ...], tau: FloatArr
 
         def compute_constraint_params(self, path: Any, gridpoints: Any, *args: Any,
                                       **kwargs: Any) -> tuple[Any, ...]:
-            return tc.canlinear_colloc_to_interpolate(a, b, c, np.eye(m), np.zeros(m), None,
-                                                      None, np.asarray(gridpoints),
-                                                      identical=True)
+            params: tuple[Any, ...] = tc.canlinear_colloc_to_interpolate(
+                a, b, c, np.eye(m), np.zeros(m), None, None, np.asarray(gridpoints),
+                identical=True)
+            return params
 
     return IntervalTorque()
 

@@ -211,6 +211,10 @@ def waypoint_trajectory(waypoints: ArrayLike, durations: Sequence[float], joints
         p, v, a = _quintic_segment(wp[k], wp[k + 1], vel[k], vel[k + 1], float(durs[k]),
                                    t[sel] - starts[k])
         q[sel], qd[sel], qdd[sel] = p, v, a
+    # samples at the waypoints get their exact values (a rest is exactly at rest)
+    for k, tk in enumerate(starts):
+        at = np.flatnonzero(np.abs(t - tk) <= 1e-12 * max(total, 1.0))
+        q[at], qd[at], qdd[at] = wp[k], vel[k], 0.0
     return Trajectory(t, q, qd, qdd, tuple(joints))
 
 

@@ -218,6 +218,10 @@ def test_scale_cli_outputs(tmp_path: Path) -> None:
     assert np.all(env.upper <= lim[:, 1] + 1e-9) and np.all(env.lower >= lim[:, 0] - 1e-9)
     table = runner.invoke(app, ["scale", str(cfg)])
     assert table.exit_code == 0 and "robust / nominal" in table.stdout
+    md = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
+    assert "(torques.png)" in md and rep["inputs"]["config"]["sha256"] in md
+    png = (tmp_path / "out" / "torques.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
 def test_scale_with_csv_trajectory_and_split(tmp_path: Path) -> None:
@@ -386,3 +390,21 @@ def test_topp_cli(tmp_path: Path) -> None:
                                                             "arm_3_joint", "arm_4_joint",
                                                             "arm_5_joint", "arm_6_joint"))
     assert out.duration == pytest.approx(rep["duration"]["after"])
+
+
+def test_static_friction_at_rest_in_the_split_parts() -> None:
+    """sgn(0) at the ends of a rest-to-rest motion: the constant part spans the whole
+    static friction interval there, and only there."""
+    model, traj = _lwa_traj()
+    assert np.all(traj.qd[0] == 0) and np.all(traj.qd[-1] == 0)
+    q, qd, qdd = _model_arrays(model, traj)
+    sp = split_parts(model, q, qd, qdd)
+    fc = model.joint_box.coulomb[:, 1]
+    for t in (0, -1):
+        assert np.all(sp.p_hi[:, t] - sp.p_lo[:, t] >= 2 * fc - 1e-9)
+    width = sp.p_hi - sp.p_lo
+    moving = qd[:, 1] != 0  # (arm_3_joint never moves: at rest all along)
+    # one sample later, moving: Coulomb friction has one sign, the static span is gone
+    gap = width[moving, 0] - width[moving, 1]
+    assert np.all(gap > 2 * fc[moving] - 0.05 * width[moving, 1] - 1e-6)
+    assert np.all(width[~moving, 1] >= 2 * fc[~moving] - 1e-9)

@@ -175,7 +175,8 @@ def scale(
                    ] = OutputFormat.table,
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", metavar="DIR",
-        help="Write report.json and trajectory.csv (the scaled motion) here.")] = None,
+        help="Write report.json, trajectory.csv (the scaled motion), report.md and "
+        "torques.png here.")] = None,
     verbose: VerboseOpt = False,
 ) -> None:
     """Largest uniform speed factor c that keeps every torque within the limits for the
@@ -273,6 +274,9 @@ def scale(
         frame = trajectory_frame(out_traj)
         with atomic_open(out / "trajectory.csv") as fh:
             frame.to_csv(fh, index=False, float_format="%.17g")  # type: ignore[attr-defined]
+        from iacli.reports.scale_report import write_scale_markdown
+
+        write_scale_markdown(out, model, traj, out_traj, res, rep)
 
 
 def main() -> None:

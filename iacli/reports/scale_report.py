@@ -10,6 +10,7 @@ import numpy as np
 
 from iacli.dynamics.model import RobotModel
 from iacli.scaling.uniform import UniformResult
+from iacli.trajectory import Trajectory
 
 
 def sha256_file(path: Path) -> str:
@@ -124,3 +125,37 @@ def scale_table(rep: dict[str, Any]) -> str:
             return s if "current_margin" not in e else f"{e['current_margin']:.3f} A"
         lines.append(f"{a['joint']:<24}{fmt(a):>16}{fmt(b):>16}")
     return "\n".join(lines)
+
+
+def write_scale_markdown(out: Path, model: RobotModel, traj: Trajectory, scaled: Trajectory,
+                         res: UniformResult, rep: dict[str, Any]) -> None:
+    """report.md and torques.png: the envelope of the scaled motion under the box against
+    the limits, at the robust and at the nominal factor."""
+    from iacli.dynamics.envelope import torque_envelope
+    from iacli.reports.atomic import atomic_open
+    from iacli.reports.plots import torque_figure
+    from iacli.scaling.uniform import scaled_trajectory
+
+    cfg = model.config
+    unit = "current" if cfg.limits.current is not None else "torque"
+    ylabel = "A" if unit == "current" else "N·m"
+    lims = cfg.limits.current if unit == "current" else cfg.limits.torque
+    assert lims is not None
+    limits = np.array([[iv.lo, iv.hi] for iv in lims])
+    robust = torque_envelope(model, scaled.q, scaled.qd, scaled.qdd, unit=unit)  # type: ignore[arg-type]
+    nom_traj = (scaled_trajectory(traj, res.c_nominal) if np.isfinite(res.c_nominal)
+                else scaled)
+    nominal = torque_envelope(model, nom_traj.q, nom_traj.qd, nom_traj.qdd, unit=unit)  # type: ignore[arg-type]
+    torque_figure(out / "torques.png", scaled.time, (robust.lower, robust.upper),
+                  nom_traj.time, (nominal.lower, nominal.upper), limits, cfg.joints, ylabel)
+    lines = ["# iacli scale report", "", "```text", scale_table(rep), "```", "",
+             f"![envelopes of the scaled motion under the box, against the {unit} limits]"
+             "(torques.png)", "",
+             "Blue: the envelope (every parameter vector of the box) of the motion scaled "
+             "with the robust result; red: the same box with the traditional nominal-model "
+             "factor. Dashed: the limits.", "",
+             "Inputs (SHA-256):", ""]
+    for name, info in rep["inputs"].items():
+        lines.append(f"- {name}: `{info['path']}` `{info['sha256']}`")
+    with atomic_open(out / "report.md") as fh:
+        fh.write("\n".join(lines) + "\n")

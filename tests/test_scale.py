@@ -259,7 +259,8 @@ def test_scale_bad_input(tmp_path: Path) -> None:
     assert "trajectory.samples: expected an integer >= 2" in result.stderr
 
 
-def test_slab_guarantee_rechecked_between_samples() -> None:
+@pytest.mark.parametrize("method", ["exact", "split"])
+def test_slab_guarantee_rechecked_between_samples(method: str) -> None:
     """Whole-interval guarantee: at 10x denser times than the samples, the scaled motion
     with sampled parameters (box vertices included) stays within the limits, through
     pinocchio; and slab boxes contain the dense states."""
@@ -272,9 +273,9 @@ def test_slab_guarantee_rechecked_between_samples() -> None:
     coarse = waypoint_trajectory(sp.waypoints, sp.durations, cfg.joints, samples=201)
     model = build_model(cfg)
     rows = slab_rows(model, coarse, waypoint_slabs(sp.waypoints, sp.durations, coarse.time))
-    res = uniform_scale(model, coarse, "exact", rows=rows)
+    res = uniform_scale(model, coarse, method, rows=rows)
     assert res.guarantee == "time-slabs"
-    at_samples = uniform_scale(model, coarse, "exact")
+    at_samples = uniform_scale(model, coarse, method)
     assert res.c <= at_samples.c
     dense = waypoint_trajectory(sp.waypoints, sp.durations, cfg.joints, samples=2001)
     scaled = scaled_trajectory(dense, res.c)

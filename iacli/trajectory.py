@@ -155,14 +155,33 @@ def _ragged_row(p: Path) -> str:
     return "rows and header have different numbers of fields"
 
 
-def _quintic_segment(p0: FloatArray, p1: FloatArray, v0: FloatArray, v1: FloatArray,
-                     duration: float, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Quintic from (p0, v0, 0 acc) to (p1, v1, 0 acc) in ``duration``; t (m,) in [0, T]."""
+def _segment_coefficients(p0: FloatArray, p1: FloatArray, v0: FloatArray, v1: FloatArray,
+                          duration: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Coefficients ``c3, c4, c5`` of the quintic ``p0 + v0 s + c3 s^3 + c4 s^4 + c5 s^5``
+    from (p0, v0, 0 acc) to (p1, v1, 0 acc) in ``duration`` s."""
     tt = duration
     d = p1 - p0
     c3 = (20 * d - (8 * v1 + 12 * v0) * tt) / (2 * tt**3)
     c4 = (-30 * d + (14 * v1 + 16 * v0) * tt) / (2 * tt**4)
     c5 = (12 * d - 6 * (v1 + v0) * tt) / (2 * tt**5)
+    return c3, c4, c5
+
+
+def _waypoint_velocities(wp: FloatArray, durs: FloatArray) -> FloatArray:
+    """Velocities (K, n) at the waypoints: 0 at the ends; inside, the mean of the adjacent
+    segments' average velocities where they have the same sign, else 0."""
+    slopes = np.diff(wp, axis=0) / durs[:, None]
+    vel = np.zeros_like(wp)
+    for k in range(1, len(wp) - 1):
+        a, b = slopes[k - 1], slopes[k]
+        vel[k] = np.where(np.sign(a) == np.sign(b), 0.5 * (a + b), 0.0)
+    return vel
+
+
+def _quintic_segment(p0: FloatArray, p1: FloatArray, v0: FloatArray, v1: FloatArray,
+                     duration: float, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Quintic from (p0, v0, 0 acc) to (p1, v1, 0 acc) in ``duration``; t (m,) in [0, T]."""
+    c3, c4, c5 = _segment_coefficients(p0, p1, v0, v1, duration)
     s = t[:, None]
     pos = p0 + v0 * s + c3 * s**3 + c4 * s**4 + c5 * s**5
     vel = v0 + 3 * c3 * s**2 + 4 * c4 * s**3 + 5 * c5 * s**4
@@ -185,11 +204,7 @@ def waypoint_trajectory(waypoints: ArrayLike, durations: Sequence[float], joints
         raise TrajectoryError("waypoints: need (K, n) positions and K - 1 durations")
     if np.any(durs <= 0):
         raise TrajectoryError("waypoints: durations must be > 0")
-    slopes = np.diff(wp, axis=0) / durs[:, None]
-    vel = np.zeros_like(wp)
-    for k in range(1, len(wp) - 1):
-        a, b = slopes[k - 1], slopes[k]
-        vel[k] = np.where(np.sign(a) == np.sign(b), 0.5 * (a + b), 0.0)
+    vel = _waypoint_velocities(wp, durs)
     starts = np.concatenate([[0.0], np.cumsum(durs)])
     total = float(starts[-1])
     if samples is not None:
@@ -234,11 +249,7 @@ def waypoint_slabs(waypoints: ArrayLike, durations: Sequence[float], times: Floa
     wp = np.asarray(waypoints, dtype=np.float64)
     durs = np.asarray(durations, dtype=np.float64)
     n = wp.shape[1]
-    slopes = np.diff(wp, axis=0) / durs[:, None]
-    vel = np.zeros_like(wp)
-    for k in range(1, len(wp) - 1):
-        a, b = slopes[k - 1], slopes[k]
-        vel[k] = np.where(np.sign(a) == np.sign(b), 0.5 * (a + b), 0.0)
+    vel = _waypoint_velocities(wp, durs)
     starts = np.concatenate([[0.0], np.cumsum(durs)])
     t0, t1 = times[:-1], times[1:]
     n_slab = len(t0)
@@ -249,12 +260,8 @@ def waypoint_slabs(waypoints: ArrayLike, durations: Sequence[float], times: Floa
         sel = np.flatnonzero(a_hi >= a_lo)
         if sel.size == 0:
             continue
-        tt = float(durs[s])
-        p0, p1, v0, v1 = wp[s], wp[s + 1], vel[s], vel[s + 1]
-        d = p1 - p0
-        c3 = (20 * d - (8 * v1 + 12 * v0) * tt) / (2 * tt**3)
-        c4 = (-30 * d + (14 * v1 + 16 * v0) * tt) / (2 * tt**4)
-        c5 = (12 * d - 6 * (v1 + v0) * tt) / (2 * tt**5)
+        p0, v0 = wp[s], vel[s]
+        c3, c4, c5 = _segment_coefficients(p0, wp[s + 1], v0, vel[s + 1], float(durs[s]))
         zero = np.zeros(n)
         pos = [p0, v0, zero, c3, c4, c5]
         coef = [pos, [v0, zero, 3 * c3, 4 * c4, 5 * c5], [zero, 6 * c3, 12 * c4, 20 * c5]]

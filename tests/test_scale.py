@@ -113,48 +113,53 @@ def test_lwa4p_paper_figures() -> None:
     assert min(res.margins_at_nominal_c.per_joint) < 0  # the traditional factor saturates
 
 
+def link6_draws(model: Any, rng: np.random.Generator, size: int) -> list[tuple[float, Any, float]]:
+    """(mass, COM, inertia scale) of link 6 inside its box: half at random vertices."""
+    body = model.uncertain_bodies[0]
+    assert body.inertia_scale is not None
+    m = pick(rng, np.array(body.mass.lo), np.array(body.mass.hi), size)
+    c = pick(rng, body.com[:, 0], body.com[:, 1], size)
+    s = pick(rng, np.array(body.inertia_scale.lo), np.array(body.inertia_scale.hi), size)
+    return [(float(m[k]), c[k], float(s[k])) for k in range(size)]
+
+
+def worst_violation(model: Any, traj: Trajectory, draws: list[tuple[float, Any, float]],
+                    step: int = 1) -> float:
+    """Largest excess over the torque limits (N·m, <= 0 means none) of ``traj`` (configured
+    order) through pinocchio.rnea with link 6 at each draw, plus rotor inertia and friction
+    (both static friction extremes at rest)."""
+    lim = JointLimits.from_model(model)
+    pm = model.pin_model.copy()
+    pd = pm.createData()
+    body = model.uncertain_bodies[0]
+    # link 6's frame is its joint frame: its barycentric values go straight to pinocchio
+    assert np.allclose(body.rot, np.eye(3)) and not np.any(body.pos)
+    jb = model.joint_box
+    pm.armature = jb.rotor[:, 0]
+    inv = np.argsort(model.perm)
+    worst = -np.inf
+    for m, c, s in draws:
+        pm.inertias[body.joint + 1] = pin.Inertia(m, c, s * sym_from6(body.ic_ref))
+        for t in range(0, len(traj.time), step):
+            qd = traj.qd[t, inv]
+            tau = pin.rnea(pm, pd, model.to_pin_q(traj.q[t, inv]), qd, traj.qdd[t, inv])
+            for sgn in (1.0, -1.0):
+                tot = tau + jb.viscous[:, 0] * qd + jb.coulomb[:, 0] * np.where(
+                    np.abs(qd) < 1e-12, sgn, np.sign(qd))
+                worst = max(worst, float(np.max(np.maximum(tot - lim.torque[:, 1],
+                                                            lim.torque[:, 0] - tot))))
+    return worst
+
+
 @pytest.mark.parametrize("method", ["split", "exact"])
 def test_scaled_motion_rechecked_through_pinocchio(method: str) -> None:
     """The scaled trajectory, at its samples, with sampled parameters (half at the box
     vertices) through pinocchio.rnea + rotor + friction: 0 limit violations."""
     model, traj = _lwa_traj()
     res = uniform_scale(model, traj, method)
-    scaled = scaled_trajectory(traj, res.c)
-    lim = JointLimits.from_model(model)
-    pm = model.pin_model
-    pd = pm.createData()
-    rng = np.random.default_rng(2)
-    body = model.uncertain_bodies[0]
-    jb = model.joint_box
-    inv = np.argsort(model.perm)
-    violations = 0
-    worst = -np.inf
-    idx = np.arange(0, len(scaled.time), 4)
-    draws = 60
-    m = pick(rng, np.array(body.mass.lo), np.array(body.mass.hi), draws)
-    c = pick(rng, body.com[:, 0], body.com[:, 1], draws)
-    assert body.inertia_scale is not None
-    s = pick(rng, np.array(body.inertia_scale.lo), np.array(body.inertia_scale.hi), draws)
-    base = [pin.Inertia(pm.inertias[j]) for j in range(pm.njoints)]
-    # link 6's frame is its joint frame: its barycentric values go straight to pinocchio
-    assert np.allclose(body.rot, np.eye(3)) and not np.any(body.pos)
-    for k in range(draws):
-        pm.inertias[body.joint + 1] = pin.Inertia(float(m[k]), c[k],
-                                                  s[k] * sym_from6(body.ic_ref))
-        pm.armature = jb.rotor[:, 0]
-        for t in idx:
-            qm, qdm, qddm = scaled.q[t, inv], scaled.qd[t, inv], scaled.qdd[t, inv]
-            tau = pin.rnea(pm, pd, model.to_pin_q(qm), qdm, qddm)
-            fric = jb.viscous[:, 0] * qdm + jb.coulomb[:, 0] * np.sign(qdm)
-            # at rest static friction can be anything in [-F_c, F_c]: check both extremes
-            for sgn in (1.0, -1.0):
-                tot = tau + np.where(qdm == 0, sgn * jb.coulomb[:, 0], fric)
-                over = np.maximum(tot - lim.torque[:, 1], lim.torque[:, 0] - tot)
-                worst = max(worst, float(over.max()))
-                violations += int(np.sum(over > 0))
-    for j in range(pm.njoints):
-        pm.inertias[j] = base[j]
-    assert violations == 0, worst
+    draws = link6_draws(model, np.random.default_rng(2), 60)
+    worst = worst_violation(model, scaled_trajectory(traj, res.c), draws, step=4)
+    assert worst <= 0.0, worst
     assert worst > -1e-2  # the factor is tight: some draw comes close to a limit
 
 
@@ -278,32 +283,8 @@ def test_slab_guarantee_rechecked_between_samples(method: str) -> None:
     at_samples = uniform_scale(model, coarse, method)
     assert res.c <= at_samples.c
     dense = waypoint_trajectory(sp.waypoints, sp.durations, cfg.joints, samples=2001)
-    scaled = scaled_trajectory(dense, res.c)
-    lim = JointLimits.from_model(model)
-    pm = model.pin_model
-    pd = pm.createData()
-    body = model.uncertain_bodies[0]
-    jb = model.joint_box
-    assert body.inertia_scale is not None
-    rng = np.random.default_rng(4)
-    base = pin.Inertia(pm.inertias[body.joint + 1])
-    worst = -np.inf
-    for k in range(12):
-        m = body.mass.hi if k % 2 else rng.uniform(body.mass.lo, body.mass.hi)
-        c = np.where(rng.uniform(size=3) < 0.5, body.com[:, 1], body.com[:, 0])
-        s = body.inertia_scale.hi if k % 3 else body.inertia_scale.lo
-        pm.inertias[body.joint + 1] = pin.Inertia(float(m), c, s * sym_from6(body.ic_ref))
-        pm.armature = jb.rotor[:, 0]
-        for t in range(len(scaled.time)):
-            qdm = scaled.qd[t]
-            tau = pin.rnea(pm, pd, model.to_pin_q(scaled.q[t]), qdm, scaled.qdd[t])
-            for sgn in (1.0, -1.0):
-                fr = jb.viscous[:, 0] * qdm + jb.coulomb[:, 0] * np.where(
-                    qdm == 0, sgn, np.sign(qdm))
-                tot = tau + fr
-                worst = max(worst, float(np.max(np.maximum(tot - lim.torque[:, 1],
-                                                            lim.torque[:, 0] - tot))))
-    pm.inertias[body.joint + 1] = base
+    draws = link6_draws(model, np.random.default_rng(4), 12)
+    worst = worst_violation(model, scaled_trajectory(dense, res.c), draws)
     assert worst <= 0.0, worst
 
 
@@ -349,30 +330,12 @@ def test_topp_never_slower_and_rechecked(tmp_path: Path) -> None:
     assert res.max_ratio <= 1.0
     out = res.trajectory
     assert out.q[0] == pytest.approx(traj.q[0]) and out.q[-1] == pytest.approx(traj.q[-1])
-    lim = JointLimits.from_model(model)
-    pm = model.pin_model
-    pd = pm.createData()
     body = model.uncertain_bodies[0]
-    jb = model.joint_box
     assert body.inertia_scale is not None
-    base = pin.Inertia(pm.inertias[body.joint + 1])
-    worst = -np.inf
-    inv = np.argsort(model.perm)
-    for m in (body.mass.lo, body.mass.hi):
-        for cz in (body.com[2, 0], body.com[2, 1]):
-            for s in (body.inertia_scale.lo, body.inertia_scale.hi):
-                c = np.array([body.com[0, 0], body.com[1, 0], cz])
-                pm.inertias[body.joint + 1] = pin.Inertia(float(m), c, s * sym_from6(body.ic_ref))
-                pm.armature = jb.rotor[:, 0]
-                for t in range(0, len(out.time), 3):
-                    qdm = out.qd[t, inv]
-                    tau = pin.rnea(pm, pd, model.to_pin_q(out.q[t, inv]), qdm, out.qdd[t, inv])
-                    for sgn in (1.0, -1.0):
-                        tot = tau + jb.viscous[:, 0] * qdm + jb.coulomb[:, 0] * np.where(
-                            np.abs(qdm) < 1e-12, sgn, np.sign(qdm))
-                        worst = max(worst, float(np.max(np.maximum(tot - lim.torque[:, 1],
-                                                                    lim.torque[:, 0] - tot))))
-    pm.inertias[body.joint + 1] = base
+    vertices = [(m, np.array([body.com[0, 0], body.com[1, 0], cz]), s)
+                for m in (body.mass.lo, body.mass.hi) for cz in body.com[2]
+                for s in (body.inertia_scale.lo, body.inertia_scale.hi)]
+    worst = worst_violation(model, out, vertices, step=3)
     assert worst <= 1e-9, worst
 
 

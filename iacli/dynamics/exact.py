@@ -160,15 +160,16 @@ class QuadPlan:
 
     For a pattern (each coordinate at ``lo``, at ``hi`` or free), the restriction of ``g``
     to the free coordinates ``F`` is ``c_F^T Q_FF c_F + b_F . c_F + C`` whose coefficients
-    are *linear* in the regressor row ``y``. ``weights`` (P, 10) stacks them for every
-    pattern, so one matrix product gives all coefficients for N rows at once.
-    ``patterns`` lists (free coordinates, first weight row).
+    are *linear* in the regressor row ``y``. ``weights`` (P, 10) stacks the distinct ones
+    (patterns share their ``Q`` entries and many ``b``), so one matrix product gives all
+    coefficients for N rows at once. ``patterns`` lists (free coordinates, weight rows of
+    ``C``, ``b_F`` and the upper triangle of ``Q_FF``).
     """
 
     lo: FloatArray
     hi: FloatArray
     weights: FloatArray
-    patterns: tuple[tuple[tuple[int, ...], int], ...]
+    patterns: tuple[tuple[tuple[int, ...], tuple[int, ...]], ...]
 
 
 def _pattern_coeffs(y: FloatArray, fset: list[int], cfix: dict[int, float]) -> list[float]:
@@ -186,17 +187,17 @@ def quad_plan(lo: FloatArray, hi: FloatArray) -> QuadPlan:
     """Build the :class:`QuadPlan` of the box ``[lo, hi]`` (3,)."""
     free = [k for k in range(3) if hi[k] > lo[k]]
     choices = [("lo", "hi", "free") if k in free else ("lo",) for k in range(3)]
-    rows: list[list[float]] = []
+    rows: dict[tuple[float, ...], int] = {}
     pats = []
     for pattern in itertools.product(*choices):
         fset = [k for k in range(3) if pattern[k] == "free"]
         cfix = {k: float(lo[k] if pattern[k] == "lo" else hi[k])
                 for k in range(3) if pattern[k] != "free"}
-        start = len(rows)
-        cols = [_pattern_coeffs(e, fset, cfix) for e in np.eye(10)]
-        rows.extend(np.array(cols).T.tolist())
-        pats.append((tuple(fset), start))
-    return QuadPlan(np.asarray(lo, float), np.asarray(hi, float), np.array(rows), tuple(pats))
+        cols = np.array([_pattern_coeffs(e, fset, cfix) for e in np.eye(10)]).T
+        idx = tuple(rows.setdefault(tuple(row.tolist()), len(rows)) for row in cols)
+        pats.append((tuple(fset), idx))
+    weights = np.array(list(rows)) if rows else np.zeros((0, 10))
+    return QuadPlan(np.asarray(lo, float), np.asarray(hi, float), weights, tuple(pats))
 
 
 def plan_max(plan: QuadPlan, coef: FloatArray) -> FloatArray:
@@ -207,14 +208,14 @@ def plan_max(plan: QuadPlan, coef: FloatArray) -> FloatArray:
     """
     best = np.full(coef.shape[1], -np.inf)
     lo, hi = plan.lo, plan.hi
-    for fset, r in plan.patterns:
+    for fset, idx in plan.patterns:
         f = len(fset)
-        const = coef[r]
+        const = coef[idx[0]]
         if f == 0:
             best = np.maximum(best, const)
             continue
-        b = [coef[r + 1 + k] for k in range(f)]
-        qrow = iter(coef[r + 1 + f + k] for k in range(f * (f + 1) // 2))
+        b = [coef[idx[1 + k]] for k in range(f)]
+        qrow = iter(coef[idx[1 + f + k]] for k in range(f * (f + 1) // 2))
         a: list[list[FloatArray]] = [[np.empty(0)] * f for _ in range(f)]
         for i in range(f):
             for j in range(i, f):

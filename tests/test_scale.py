@@ -372,3 +372,48 @@ def test_static_friction_at_rest_in_the_split_parts() -> None:
     gap = width[moving, 0] - width[moving, 1]
     assert np.all(gap > 2 * fc[moving] - 0.05 * width[moving, 1] - 1e-6)
     assert np.all(width[~moving, 1] >= 2 * fc[~moving] - 1e-9)
+
+
+def test_topp_path_through_rests_is_safe(tmp_path: Path) -> None:
+    """Interior full stops (reversals) made the chord-length spline loop: TOPP-RA ran
+    through the cusp at full speed. Now pieces are retimed rest to rest, and anything the
+    re-check cannot vouch for falls back to the uniform result."""
+    from iacli.scaling.topp import topp_scale
+
+    (tmp_path / "turntable.urdf").write_text(TURNTABLE, encoding="utf-8")
+    cfg_path = write_config(tmp_path, {
+        "robot": {"urdf": "turntable.urdf"},
+        "limits": {"torque": {"spin": [-10.0, 10.0]}},
+        "friction": {"viscous": {"spin": 1.0}, "coulomb": {"spin": 0.5}},
+        "uncertainty": {"links": {"table": {"mass": [1.0, 3.0], "inertia": {"scale": [0.5, 2.0]}}}},
+        "trajectory": {"type": "waypoints", "waypoints": [[0.0], [1.0], [-0.5], [0.0]],
+                       "durations": [1.0, 1.3, 0.7], "samples": 1001},
+    })
+    cfg = load_config(cfg_path)
+    sp = cfg.trajectory
+    assert sp is not None
+    traj = waypoint_trajectory(sp.waypoints, sp.durations, cfg.joints, samples=sp.samples)
+    model = build_model(cfg)
+    uni = uniform_scale(model, traj, "exact")
+    res = topp_scale(model, traj, uni.c)
+    assert res.trajectory.duration <= uni.scaled_duration * (1 + 1e-12)
+    out = res.trajectory
+    env = torque_envelope(model, out.q, out.qd, out.qdd)
+    assert np.all(env.upper <= 10.0) and np.all(env.lower >= -10.0)
+    # no velocity reversal faster than the written accelerations allow
+    dt = np.diff(out.time)
+    jump = np.abs(np.diff(out.qd[:, 0]))
+    assert np.all(jump <= dt * 2 * np.maximum(np.abs(out.qdd[1:, 0]), np.abs(out.qdd[:-1, 0]))
+                  + 1e-6)
+
+
+def test_motion_that_does_not_move(tmp_path: Path) -> None:
+    """A trajectory at rest has no binding limit: a clear error, not an endless loop."""
+    (tmp_path / "turntable.urdf").write_text(TURNTABLE, encoding="utf-8")
+    path = write_config(tmp_path, {
+        "robot": {"urdf": "turntable.urdf"}, "limits": {"torque": {"spin": [-2.0, 2.0]}},
+        "trajectory": {"type": "quintic", "q0": [0.3], "qf": [0.3], "duration": 1.0,
+                       "samples": 11}})
+    result = runner.invoke(app, ["scale", str(path)])
+    assert result.exit_code == 2
+    assert "no limit binds at any speed" in result.stderr

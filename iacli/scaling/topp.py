@@ -20,11 +20,15 @@ acceleration limits. The output is re-checked with the exact envelope at dense s
 if the largest torque / limit ratio exceeds 1 (the solver sees the rows only at its grid
 points), the limits are tightened by that ratio and the problem is solved again. Robust
 uniform scaling is one point of the same feasible set, so the result is never slower:
-if it were, the uniform result is returned.
+if it were, the uniform result is returned. The path is cut at full rests and each piece
+retimed rest to rest; the re-check (20000 samples per piece, plus every written sample)
+also rejects motions that change faster than its samples resolve, falling back to the
+uniform result. The guarantee is that dense re-check, not a bound between its samples.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 from dataclasses import dataclass
 from typing import Any
@@ -134,24 +138,26 @@ def _constraint(model: RobotModel, coeffs: tuple[FloatArray, ...], tau: FloatArr
     return IntervalTorque()
 
 
-def topp_scale(model: RobotModel, traj: Trajectory, uniform_c: float, *,
-               gridpoints: int = 200, recheck: int = 2000, max_iter: int = 6) -> ToppResult:
-    """Robust time-optimal retiming of ``traj``'s path (see module docstring).
+def _rest_splits(qd: FloatArray) -> list[int]:
+    """Sample indices where the motion is at a full rest (all joints), ends included."""
+    scale = max(float(np.max(np.abs(qd))), 1e-300)
+    rest = np.flatnonzero(np.all(np.abs(qd) <= 1e-12 * scale, axis=1))
+    cuts = sorted({0, len(qd) - 1, *rest.tolist()})
+    # consecutive rest samples (a dwell) collapse to one cut
+    out = [cuts[0]]
+    for c in cuts[1:]:
+        if c - out[-1] > 1:
+            out.append(c)
+        else:
+            out[-1] = c
+    if out[0] != 0:
+        out.insert(0, 0)
+    return out
 
-    ``uniform_c`` is the robust uniform factor (for the never-slower comparison and the
-    viscous bound); ``gridpoints`` the TOPP-RA grid; ``recheck`` the dense samples.
-    """
-    import toppra.algorithm as algo
+
+def _extra_constraints(model: RobotModel) -> list[Any]:
     import toppra.constraint as tc
 
-    inv = np.argsort(model.perm)
-    points = traj.q[:, inv]
-    path, _ = geometric_path(points)
-    grid = np.linspace(0.0, 1.0, gridpoints + 1)
-    lim = JointLimits.from_model(model)
-    uniform_duration = traj.duration / uniform_c
-    lam = 1.0 / max(uniform_duration, 1e-9)  # about the mean path speed of the uniform motion
-    coeffs = _coefficients(model, path, grid, lam)
     extra = []
     cfg = model.config
     if cfg.limits.velocity is not None:
@@ -164,47 +170,131 @@ def topp_scale(model: RobotModel, traj: Trajectory, uniform_c: float, *,
         for k, iv in enumerate(cfg.limits.acceleration):
             acc[model.perm[k]] = (iv.lo, iv.hi)
         extra.append(tc.JointAccelerationConstraint(acc))
+    return extra
+
+
+def _piece(model: RobotModel, points: FloatArray, lim: JointLimits, lam: float,
+           gridpoints: int, recheck: int, max_iter: int) -> tuple[Any, float, int] | None:
+    """Rest-to-rest TOPP-RA of one path piece; (output, max ratio, iterations) or None."""
+    import toppra.algorithm as algo
+
+    path, knots = geometric_path(points)
+    # the grid holds the spline knots too: the rows must see every piece of the spline
+    step = max(1, len(knots) // 1000)
+    grid = np.unique(np.concatenate([np.linspace(0.0, 1.0, gridpoints + 1), knots[::step],
+                                     knots[-1:]]))
+    coeffs = _coefficients(model, path, grid, lam)
+    extra = _extra_constraints(model)
     tau = lim.torque.copy()
-    best: tuple[float, Any, float] | None = None
     for it in range(1, max_iter + 1):
         cons = [_constraint(model, coeffs, tau), *extra]
         inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
         out = inst.compute_trajectory(0.0, 0.0)
         if out is None:
             log.warning("topp: TOPP-RA found no parameterisation (iteration %d)", it)
-            break
+            return None
         ratio = _recheck(model, out, recheck, lim)
         log.info("topp: iteration %d, duration %.4g s, max torque/limit %.6f", it,
                  out.duration, ratio)
         if ratio <= 1.0:
-            best = (float(out.duration), out, ratio)
-            break
-        # tighten the torque limits by the ratio seen, then solve again
+            return out, ratio, it
+        # tighten the torque limits by the ratio seen (towards zero), then solve again
         tau = tau / (ratio * (1.0 + 1e-3))
-    if best is None or best[0] > uniform_duration:
-        from iacli.scaling.uniform import scaled_trajectory
+    return None
 
+
+def topp_scale(model: RobotModel, traj: Trajectory, uniform_c: float, *,
+               gridpoints: int = 200, recheck: int = 20000, max_iter: int = 6) -> ToppResult:
+    """Robust time-optimal retiming of ``traj``'s path (see module docstring).
+
+    The path is cut at full rests (each piece is retimed rest to rest: a spline through a
+    stop would loop). ``uniform_c`` is the robust uniform factor (the never-slower
+    comparison and the viscous bound); ``gridpoints`` the uniform part of the TOPP-RA grid
+    (the spline knots are added); ``recheck`` the dense samples of the re-check per piece.
+    Any failure (no solution, a ratio above 1 after ``max_iter`` tightenings, a slower
+    result) returns the robust uniform motion instead.
+    """
+    from iacli.scaling.uniform import scaled_trajectory
+
+    inv = np.argsort(model.perm)
+    points = traj.q[:, inv]
+    lim = JointLimits.from_model(model)
+    uniform_duration = traj.duration / uniform_c
+    lam = 1.0 / max(uniform_duration, 1e-9)  # about the mean path speed of the uniform motion
+    cuts = _rest_splits(traj.qd)
+    outs: list[Any] = []
+    worst = 0.0
+    iters = 0
+    for a, b in itertools.pairwise(cuts):
+        if np.max(np.abs(points[b] - points[a])) == 0 and b - a < 2:
+            continue
+        res = _piece(model, points[a : b + 1], lim, lam, gridpoints, recheck, max_iter)
+        if res is None:
+            outs = []
+            break
+        outs.append(res[0])
+        worst = max(worst, res[1])
+        iters = max(iters, res[2])
+    total = float(sum(o.duration for o in outs)) if outs else float("nan")
+    if not outs or not total <= uniform_duration:
         uni = scaled_trajectory(traj, uniform_c)
-        return ToppResult(traj.duration, best[0] if best else float("nan"), uniform_duration,
-                          float("nan"), True, it, gridpoints, recheck, uni)
-    duration, out, ratio = best
-    ts = np.linspace(0.0, duration, len(traj.time))
-    q = np.asarray(out(ts))[:, model.perm]
-    qd = np.asarray(out(ts, 1))[:, model.perm]
-    qdd = np.asarray(out(ts, 2))[:, model.perm]
-    retimed = Trajectory(ts, q, qd, qdd, traj.joints)
-    return ToppResult(traj.duration, duration, uniform_duration, ratio, False, it, gridpoints,
+        return ToppResult(traj.duration, total, uniform_duration, float("nan"), True, iters,
+                          gridpoints, recheck, uni)
+    # output samples: as many as the input, shared out by duration; re-checked as written
+    n_out = max(len(traj.time), 2 * len(outs))
+    ts_all, qs, qds, qdds = [], [], [], []
+    offset = 0.0
+    for k, o in enumerate(outs):
+        m = max(2, round(n_out * o.duration / total))
+        ts = np.linspace(0.0, float(o.duration), m)
+        if k > 0:
+            ts = ts[1:]
+        ts_all.append(ts + offset)
+        qs.append(np.asarray(o(ts)))
+        qds.append(np.asarray(o(ts, 1)))
+        qdds.append(np.asarray(o(ts, 2)))
+        offset += float(o.duration)
+    q = np.concatenate(qs)
+    qd = np.concatenate(qds)
+    qdd = np.concatenate(qdds)
+    e = exact_bounds(model, q.T, qd.T, qdd.T, qdd.T)
+    worst = max(worst, _ratio(e.lower, e.upper, lim))
+    if worst > 1.0:
+        uni = scaled_trajectory(traj, uniform_c)
+        return ToppResult(traj.duration, total, uniform_duration, float("nan"), True, iters,
+                          gridpoints, recheck, uni)
+    retimed = Trajectory(np.concatenate(ts_all), q[:, model.perm], qd[:, model.perm],
+                         qdd[:, model.perm], traj.joints)
+    return ToppResult(traj.duration, total, uniform_duration, worst, False, iters, gridpoints,
                       recheck, retimed)
 
 
+def _ratio(lower: FloatArray, upper: FloatArray, lim: JointLimits) -> float:
+    hi, lo = lim.torque[:, 1:2], lim.torque[:, 0:1]
+    r_hi = np.where(hi > 0, upper / hi, np.where(upper > hi, np.inf, 0.0))
+    r_lo = np.where(lo < 0, lower / lo, np.where(lower < lo, np.inf, 0.0))
+    return float(np.max(np.maximum(r_hi, r_lo)))
+
+
 def _recheck(model: RobotModel, out: Any, samples: int, lim: JointLimits) -> float:
-    """Largest torque / limit ratio of the exact envelope along ``out`` (dense samples)."""
+    """Largest torque / limit ratio of the exact envelope along ``out`` at ``samples``
+    uniform times; inf if the samples are too sparse for the motion (the velocity changes
+    more between two samples than their accelerations allow)."""
     ts = np.linspace(0.0, float(out.duration), samples)
     q = np.asarray(out(ts)).T
     qd = np.asarray(out(ts, 1)).T
     qdd = np.asarray(out(ts, 2)).T
+    dt = ts[1] - ts[0]
+    jump = np.abs(np.diff(qd, axis=1))
+    # |qdd| around each step (two samples either side), generous: piecewise-constant path
+    # accelerations make qdd jump between samples; only unresolved spikes must trip this
+    a = np.abs(qdd)
+    pad = np.pad(a, ((0, 0), (1, 1)), mode="edge")
+    near = np.maximum.reduce([pad[:, 0:-2], pad[:, 1:-1], pad[:, 2:]])
+    near = np.maximum(near[:, :-1], near[:, 1:])
+    allowed = dt * (2.0 * near + 1e-3 * np.max(a, axis=1, keepdims=True)) + 1e-12
+    if np.any(jump > allowed):
+        log.warning("topp: the retimed motion changes faster than %d samples resolve", samples)
+        return float("inf")
     e = exact_bounds(model, q, qd, qdd, qdd)
-    hi, lo = lim.torque[:, 1:2], lim.torque[:, 0:1]
-    r_hi = np.where(hi > 0, e.upper / hi, np.where(e.upper > hi, np.inf, 0.0))
-    r_lo = np.where(lo < 0, e.lower / lo, np.where(e.lower < lo, np.inf, 0.0))
-    return float(np.max(np.maximum(r_hi, r_lo)))
+    return _ratio(e.lower, e.upper, lim)

@@ -42,6 +42,8 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 GUARANTEE_SAMPLES = "samples"
 GUARANTEE_SLABS = "time-slabs"
+C_MAX = 1e6
+"""Factors above this mean that no limit binds (a motion that does not move)."""
 
 
 class InfeasibleError(IacliError):
@@ -254,10 +256,13 @@ def _check_feasible(model: RobotModel, traj: Trajectory, sp: Split, lim: JointLi
     side = "upper" if over_hi[i, r] >= over_lo[i, r] else "lower"
     excess = float(worst[i, r])
     t = float(traj.time[rows.ref[r]])
+    why = "gravity, static friction and disturbance alone"
+    if rows.kind == GUARANTEE_SLABS:
+        why += (f" over the time slab [{t:.4g}, {float(traj.time[rows.ref[r] + 1]):.4g}] s "
+                "(its interval bound; finer sampling may make it feasible)")
     raise InfeasibleError(
         f"infeasible at any speed: joint {name} at t = {t:.4g} s needs "
-        f"{excess:.4g} N·m beyond its {side} limit from gravity, static friction and "
-        "disturbance alone", name, t, excess)
+        f"{excess:.4g} N·m beyond its {side} limit from {why}", name, t, excess)
 
 
 def split_factor(sp: Split, lim: JointLimits) -> FloatArray:
@@ -377,10 +382,15 @@ def _largest_factor(model: RobotModel, traj: Trajectory, lim: JointLimits, metho
     sp = split_parts(model, q, qd, qdd, rows)
     _check_feasible(model, traj, sp, lim, rows)
     c_split = float(np.min(split_factor(sp, lim)))
-    if not np.isfinite(c_split):
+    if not c_split < C_MAX:
+        # (outward rounding leaves ~1e-323 where a motion does not move: roots ~1e160)
         raise IacliError("scale: no limit binds at any speed (is the trajectory moving?)")
-    while not _split_ok(sp, lim, c_split):
+    for _ in range(100):
+        if _split_ok(sp, lim, c_split):
+            break
         c_split *= 1.0 - 1e-9
+    else:  # pragma: no cover - the root rule is within 1e-12 of the re-checked factor
+        raise IacliError(f"scale: internal error: split factor {c_split:g} fails its check")
     bounds = _Bounds(model, q, qd, qdd, rows, sp)
     if method == "split":
         return c_split, c_split, bounds

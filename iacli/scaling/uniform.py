@@ -221,6 +221,11 @@ def _coulomb_any_speed(model: RobotModel, rows: Rows) -> IArray:
     pos, neg = rows.qd_lo > 0, rows.qd_hi < 0
     s_lo = np.where(pos & (b_hi <= 0), 1.0, -1.0)
     s_hi = np.where(neg & (b_lo >= 0), -1.0, 1.0)
+    # exactly at rest the velocity is 0 for every c: sgn(0 - [band]) is known
+    rest = (rows.qd_lo == 0) & (rows.qd_hi == 0)
+    at_rest = sign_interval(IArray(-b_hi + 0.0 * rows.qd_lo, -b_lo + 0.0 * rows.qd_lo))
+    s_lo = np.where(rest, at_rest.lo, s_lo)
+    s_hi = np.where(rest, at_rest.hi, s_hi)
     return _friction_terms(model, IArray(s_lo, s_hi))
 
 

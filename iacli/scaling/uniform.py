@@ -103,6 +103,8 @@ class Split:
     beta_hi: FloatArray
     p_lo: FloatArray
     p_hi: FloatArray
+    deltas: tuple[FloatArray, FloatArray, FloatArray]
+    """The rows' variation bounds used for the widening (see :meth:`Rows.deltas`)."""
 
 
 @dataclass(frozen=True)
@@ -241,12 +243,13 @@ def split_parts(model: RobotModel, q: FloatArray, qd: FloatArray, qdd: FloatArra
     g = exact_bounds(m_grav, q, zero, zero, zero)
     jb = model.joint_box
     beta = IArray(jb.viscous[:, 0:1], jb.viscous[:, 1:2]) * IArray(rows.qd_lo, rows.qd_hi)
-    d_a, _, d_g = rows.deltas(model)
+    deltas = rows.deltas(model)
+    d_a, _, d_g = deltas
     ref = rows.ref
     p = IArray(down(g.lower[:, ref] - d_g), up(g.upper[:, ref] + d_g)) \
         + _coulomb_any_speed(model, rows)
     return Split(down(a.lower[:, ref] - d_a), up(a.upper[:, ref] + d_a), beta.lo, beta.hi,
-                 p.lo, p.hi)
+                 p.lo, p.hi, deltas)
 
 
 def _check_feasible(model: RobotModel, traj: Trajectory, sp: Split, lim: JointLimits,
@@ -301,7 +304,7 @@ class _Bounds:
         self.b_pos = np.maximum(sp.beta_hi, 0.0) if sp is not None else z
         self.b_neg = np.minimum(sp.beta_lo, 0.0) if sp is not None else z
         self.has_rates = sp is not None
-        self.d_a, self.d_b, self.d_g = rows.deltas(model)
+        self.d_a, self.d_b, self.d_g = sp.deltas if sp is not None else rows.deltas(model)
         self.evaluations = 0
         self._c: float | None = None
         self._rb: tuple[FloatArray, FloatArray] | None = None

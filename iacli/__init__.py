@@ -15,7 +15,14 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from iacli.errors import ConfigError, IacliError, InputShapeError, ModelError, TrajectoryError
+from iacli.errors import (
+    ConfigError,
+    IacliError,
+    InputShapeError,
+    LogError,
+    ModelError,
+    TrajectoryError,
+)
 
 __version__ = "0.1.0"
 
@@ -25,6 +32,7 @@ __all__ = [
     "Envelope",
     "IacliError",
     "InputShapeError",
+    "LogError",
     "ModelError",
     "RobotModel",
     "Trajectory",

@@ -26,3 +26,7 @@ class TrajectoryError(IacliError):
 
 class InputShapeError(IacliError):
     """Arrays passed to the library have inconsistent shapes or non-finite values."""
+
+
+class LogError(IacliError):
+    """A log file cannot be used (unknown format, no matching topic or columns, garbage)."""

@@ -231,9 +231,11 @@ def test_containment(tmp_path: Path, name: str, interval_qdd: bool) -> None:
                 misses[m] += int(np.sum((tau < env.lower[t]) | (tau > env.upper[t])))
     assert checked >= 1e5
     assert misses == {"exact": 0, "ianea": 0}
-    # the exact envelope is inside the IANEA one
-    assert np.all(envs["ianea"].lower <= envs["exact"].lower + 1e-9)
-    assert np.all(envs["ianea"].upper >= envs["exact"].upper - 1e-9)
+    # the exact envelope is inside the IANEA one (up to the interval-qdd tolerance: a bound
+    # may exceed the exact one by 1 % of the envelope width)
+    slack = 0.01 * (envs["exact"].upper - envs["exact"].lower) + 1e-9
+    assert np.all(envs["ianea"].lower <= envs["exact"].lower + slack)
+    assert np.all(envs["ianea"].upper >= envs["exact"].upper - slack)
 
 
 def test_regressor_truth_matches_rnea(tmp_path: Path) -> None:

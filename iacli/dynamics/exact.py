@@ -245,10 +245,16 @@ class BodyExtremes:
     args_lower: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
 
-def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False) -> BodyExtremes:
-    """Exact max and min of ``y . pi_L(m, c, I_c)`` over the body's box; ``y`` (10, N)."""
+def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False,
+                  side: str = "both") -> BodyExtremes:
+    """Exact max and min of ``y . pi_L(m, c, I_c)`` over the body's box; ``y`` (10, N).
+
+    ``side`` ``"upper"`` or ``"lower"`` computes only that extreme (the other is NaN).
+    """
     yi = y[4:10]
     lo, hi = body.com[:, 0], body.com[:, 1]
+    nan = np.full(y.shape[1], np.nan)
+    cmax = cmin = None
     if want_args:
         ym, yh = y[0], y[1:4]
         q = _quad_q(yi)
@@ -257,8 +263,8 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False) -> Body
     else:
         plan = _plan_of(body)
         coef = plan.weights @ y
-        gmax = plan_max(plan, coef)
-        gmin_neg = plan_max(plan, -coef)
+        gmax = plan_max(plan, coef) if side != "lower" else nan
+        gmin_neg = plan_max(plan, -coef) if side != "upper" else nan
     gmin = -gmin_neg
     m_lo, m_hi = body.mass.lo, body.mass.hi
     up_mc = np.maximum(m_hi * gmax, m_lo * gmax)
@@ -277,6 +283,7 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False) -> Body
         up_i, lo_i = cen + spread, cen - spread
     out = BodyExtremes(up_mc + up_i, lo_mc + lo_i)
     if want_args:
+        assert cmax is not None and cmin is not None
         mu = np.where(gmax >= 0, m_hi, m_lo)
         ml = np.where(gmin <= 0, m_hi, m_lo)
         if body.ic_box is None:
@@ -291,6 +298,28 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False) -> Body
         out.args_upper = (mu, cmax, iu)
         out.args_lower = (ml, cmin, il)
     return out
+
+
+_HULLS: dict[tuple[float, ...], tuple[FloatArray, FloatArray]] = {}
+
+
+def pi_hull(body: BodyBox) -> tuple[FloatArray, FloatArray]:
+    """Centre and radius (10,) of the per-entry hull of ``pi_L`` over the body's box.
+
+    Each entry's range is computed exactly by :func:`body_extremes` with a unit row, then
+    widened by a relative 1e-12 (the hull is used for sign decisions, which must be sound).
+    """
+    key = (*body.com.ravel().tolist(), body.mass.lo, body.mass.hi,
+           *(body.ic_box.ravel().tolist() if body.ic_box is not None else
+             [*body.ic_ref.tolist(), *(() if body.inertia_scale is None else
+                                      (body.inertia_scale.lo, body.inertia_scale.hi))]))
+    got = _HULLS.get(key)
+    if got is None:
+        ex = body_extremes(body, np.eye(10))
+        pad = 1e-12 * np.maximum(np.abs(ex.upper), np.abs(ex.lower)) + 1e-300
+        lo, hi = ex.lower - pad, ex.upper + pad
+        got = _HULLS[key] = (0.5 * (lo + hi), 0.5 * (hi - lo) + pad)
+    return got
 
 
 _PLANS: dict[tuple[float, ...], QuadPlan] = {}
@@ -418,9 +447,10 @@ def exact_bounds(
     scale += np.max(np.abs(jb.rotor), axis=1)[:, None] * qdd_absmax
     scale += terms.velocity_terms_abs(jb, qd)
 
+    vel_lo, vel_hi = terms.velocity_terms_float(jb, qd)
     if kq := len(qdd_joints):
         best_lo, best_up, v_lo, v_up, exact_rows = _interval_qdd(
-            model, center, derivs, qdd_joints, qc, qr, qdd_tol)
+            model, center, derivs, qdd_joints, qc, qr, qdd_tol, vel_hi - vel_lo)
     else:
         rot_lo = np.minimum(jb.rotor[:, 0:1] * qc, jb.rotor[:, 1:2] * qc)
         rot_hi = np.maximum(jb.rotor[:, 0:1] * qc, jb.rotor[:, 1:2] * qc)
@@ -433,7 +463,6 @@ def exact_bounds(
         exact_rows = np.ones((n, t), dtype=bool)
     del kq
 
-    vel_lo, vel_hi = terms.velocity_terms_float(jb, qd)
     margin = gamma(error_budget_k(n)) * scale
     lower, upper = widen(best_lo + vel_lo, best_up + vel_hi, margin)
 
@@ -449,19 +478,22 @@ def exact_bounds(
 
 def _interval_qdd(
     model: RobotModel, center: _Channels, derivs: list[_Channels], qdd_joints: list[int],
-    qc: FloatArray, qr: FloatArray, tol: float,
+    qc: FloatArray, qr: FloatArray, tol: float, extra_width: FloatArray,
 ) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
     """Extremes of the rigid-body + rotor torque over the parameter box and the qdd box.
 
     ``tau_i(theta, qdd) = tau_i(theta, qc) + sum_j (qdd_j - qc_j) M_ij(theta)``. For every
     (joint, sample) row:
 
-    1. ``M_ij`` ranges over the box are computed exactly (like torques), giving the sound
-       relaxation ``U = max_theta tau_i(theta, qc) + sum_j r_j max_theta |M_ij(theta)|``;
-    2. the exact maximum at one vertex (signs of ``M_ij`` at the nominal parameters) is an
-       attained value ``A <= exact <= U``;
-    3. rows with ``U - A <= tol * width`` keep ``U`` (sound, within ``tol``); the others
-       get the exact maximum over all ``2^k`` vertices (convexity, module docstring).
+    1. a sound enclosure of ``M_ij`` over the box (the per-entry hull of the parameters,
+       :func:`pi_hull`) fixes the sign of ``M_ij``, hence the optimal ``qdd_j``, for every
+       parameter value where it excludes 0; with every sign fixed the extreme is exact;
+    2. otherwise the sound relaxation ``U = max_theta tau_i(theta, v_fixed) +
+       sum_ambiguous r_j max_theta |M_ij(theta)|`` is compared with the value ``A`` attained
+       at one full vertex (ambiguous signs from the hull centre): ``A <= exact <= U``;
+    3. rows with ``U - A <= tol * width`` keep ``U`` (``width``: the whole envelope's,
+       ``extra_width`` (n, T) being that of the velocity terms); the others get the exact
+       extreme over all ``2^a`` vertices of their ``a`` ambiguous coordinates (convexity).
 
     Returns lower, upper (n, T), the attaining vertex codes (valid on exact rows) and the
     mask of rows whose bounds are exact.
@@ -469,39 +501,28 @@ def _interval_qdd(
     bodies = model.uncertain_bodies
     jb = model.joint_box
     n, t = center.rest.shape
-    len(qdd_joints)
+    hulls = [pi_hull(b) for b in bodies]
 
-    def rotor_at(qdd_diag: FloatArray) -> tuple[FloatArray, FloatArray]:
-        a, b = jb.rotor[:, 0:1] * qdd_diag, jb.rotor[:, 1:2] * qdd_diag
-        return np.minimum(a, b), np.maximum(a, b)
-
-    def extremes(rest: FloatArray, ys: list[FloatArray], qdd_diag: FloatArray
-                 ) -> tuple[FloatArray, FloatArray]:
-        r_lo, r_hi = rotor_at(qdd_diag)
-        up, lo = rest + r_hi, rest + r_lo
-        for bi, b in enumerate(bodies):
-            ex = body_extremes(b, _flat(ys[bi]))
-            up = up + ex.upper.reshape(n, t)
-            lo = lo + ex.lower.reshape(n, t)
-        return lo, up
-
-    # ranges of M_ij over the box; where the sign is fixed the optimal qdd_j is known
-    spread = np.zeros((n, t))
+    # enclosures of M_ij: where the sign is fixed the optimal qdd_j is known
+    # M_ij in [a, b]: the vertex takes the dominant sign; where a < 0 < b the other sign
+    # can gain at most 2 r_j min(-a, b) (the gap bound ``contrib``), else nothing
+    contrib: list[FloatArray] = []
     fixed: list[FloatArray] = []
-    guess: list[FloatArray] = []
     for j, dj in zip(qdd_joints, derivs, strict=False):
-        d_lo, d_hi = extremes(dj.rest, dj.ys, np.zeros((n, t)))
-        d_lo[j] += jb.rotor[j, 0]
-        d_hi[j] += jb.rotor[j, 1]
-        sign = np.where(d_lo >= 0, 1.0, np.where(d_hi <= 0, -1.0, 0.0))
-        fixed.append(sign)
-        spread += np.where(sign == 0, qr[j] * np.maximum(np.abs(d_lo), np.abs(d_hi)), 0.0)
-        nom = dj.rest.copy()
-        for bi, b in enumerate(bodies):
-            nom += np.einsum("ipt,p->it", dj.ys[bi], b.pi_link(b.mass_nom, b.com_nom,
-                                                               b.ic_nom))
-        nom[j] += 0.5 * (jb.rotor[j, 0] + jb.rotor[j, 1])
-        guess.append(np.where(sign != 0, sign, np.where(nom >= 0, 1.0, -1.0)))
+        cen = dj.rest.copy()
+        rad = np.zeros((n, t))
+        for bi in range(len(bodies)):
+            pc, pr = hulls[bi]
+            cen += np.einsum("ipt,p->it", dj.ys[bi], pc)
+            rad += np.einsum("ipt,p->it", np.abs(dj.ys[bi]), pr)
+        cen[j] += 0.5 * (jb.rotor[j, 0] + jb.rotor[j, 1])
+        rad[j] += 0.5 * (jb.rotor[j, 1] - jb.rotor[j, 0])
+        safety = 1e-9 * (np.abs(cen) + rad)
+        a_lo, b_hi = cen - rad - safety, cen + rad + safety
+        fixed.append(np.where(cen >= 0, 1.0, -1.0))
+        contrib.append(np.where((a_lo < 0) & (b_hi > 0),
+                                2.0 * qr[j] * np.minimum(-a_lo, b_hi), 0.0))
+    spread = np.sum(contrib, axis=0) if contrib else np.zeros((n, t))
 
     def at_vertex(signs: list[FloatArray]) -> tuple[FloatArray, list[FloatArray], FloatArray]:
         """Per-row vertex (signs (n, T) per qdd joint, 0 = centre): channels there."""
@@ -516,43 +537,61 @@ def _interval_qdd(
             diag[j] += step[j]
         return rest, ys, diag
 
-    # relaxation: exact over the fixed-sign coordinates, |M| bound over the ambiguous ones
-    relax_up = extremes(*at_vertex(fixed))[1] + spread
-    relax_lo = extremes(*at_vertex([-f for f in fixed]))[0] - spread
-    # attained values at one full vertex (ambiguous signs from the nominal parameters)
-    a_up = extremes(*at_vertex(guess))[1]
-    a_lo = extremes(*at_vertex([-g for g in guess]))[0]
-    width = relax_up - relax_lo
-    ok_up = relax_up - a_up <= tol * width
-    ok_lo = a_lo - relax_lo <= tol * width
-    best_up, best_lo = relax_up.copy(), relax_lo.copy()
-    # vertex codes of the attained values (exact where the relaxation is tight)
+    def extreme(rest: FloatArray, ys: list[FloatArray], diag: FloatArray,
+                upper: bool) -> FloatArray:
+        a, b = jb.rotor[:, 0:1] * diag, jb.rotor[:, 1:2] * diag
+        val = rest + (np.maximum(a, b) if upper else np.minimum(a, b))
+        for bi, body in enumerate(bodies):
+            ex = body_extremes(body, _flat(ys[bi]), side="upper" if upper else "lower")
+            val = val + (ex.upper if upper else ex.lower).reshape(n, t)
+        return val
+
+    # the vertex of dominant signs gives an attained value A: A <= exact <= A + spread
+    att_up = extreme(*at_vertex(fixed), upper=True)
+    att_lo = extreme(*at_vertex([-f for f in fixed]), upper=False)
+    best_up, best_lo = att_up + spread, att_lo - spread
     v_up = np.zeros((n, t), dtype=np.int64)
     v_lo = np.zeros((n, t), dtype=np.int64)
-    for k, g in enumerate(guess):
-        v_up |= (g > 0).astype(np.int64) << k
-        v_lo |= (g < 0).astype(np.int64) << k
-    for is_up, ok in ((True, ok_up), (False, ok_lo)):
-        rows = np.flatnonzero(~ok.ravel())
-        if rows.size == 0:
-            continue
-        val, code = _enumerate_rows(model, center, derivs, qdd_joints, qc, qr,
-                                    [f.ravel()[rows] for f in fixed], rows, is_up)
-        (best_up if is_up else best_lo).ravel()[rows] = val
-        (v_up if is_up else v_lo).ravel()[rows] = code
-    exact_rows = (~ok_up | (relax_up - a_up <= 0)) & (~ok_lo | (a_lo - relax_lo <= 0))
+    for k, f in enumerate(fixed):
+        v_up |= (f > 0).astype(np.int64) << k
+        v_lo |= (f < 0).astype(np.int64) << k
+    exact_rows = spread == 0
+    # a lower bound on the exact envelope width (attained values)
+    width_lb = att_up - att_lo + extra_width
+    rows = np.flatnonzero((spread > tol * width_lb).ravel())
+    if rows.size:
+        # per row, keep the smallest gaps (dominant sign) while their sum stays within
+        # tol * width; enumerate both signs of the other ambiguous coordinates
+        c = np.stack([cj.ravel()[rows] for cj in contrib])          # (k, R)
+        order = np.argsort(c, axis=0)
+        csum = np.cumsum(np.take_along_axis(c, order, axis=0), axis=0)
+        keep_sorted = csum <= tol * width_lb.ravel()[rows]
+        keep = np.zeros_like(keep_sorted)
+        np.put_along_axis(keep, order, keep_sorted, axis=0)
+        enum = (c > 0) & ~keep
+        kept_sum = np.where(keep, c, 0.0).sum(axis=0)
+        sub_fixed = [np.where(enum[k], 0.0, f.ravel()[rows]) for k, f in enumerate(fixed)]
+        for is_up, best, codes, att in ((True, best_up, v_up, att_up),
+                                        (False, best_lo, v_lo, att_lo)):
+            val, code = _enumerate_rows(model, center, derivs, qdd_joints, qc, qr,
+                                        sub_fixed, rows, is_up,
+                                        known=(att.ravel()[rows], codes.ravel()[rows]))
+            best.ravel()[rows] = val + (kept_sum if is_up else -kept_sum)
+            codes.ravel()[rows] = code
+        exact_rows.ravel()[rows] = kept_sum == 0
     return best_lo, best_up, v_lo, v_up, exact_rows
 
 
 def _enumerate_rows(
     model: RobotModel, center: _Channels, derivs: list[_Channels], qdd_joints: list[int],
     qc: FloatArray, qr: FloatArray, fixed: list[FloatArray], rows: NDArray[np.int64],
-    upper: bool,
+    upper: bool, known: tuple[FloatArray, NDArray[np.int64]] | None = None,
 ) -> tuple[FloatArray, NDArray[np.int64]]:
     """Exact extreme for the flattened (joint, sample) ``rows``: the coordinates whose sign
     is fixed (``fixed[k]`` = +-1, upper-bound orientation) are set, the ambiguous ones
-    (0) enumerated (``2^a`` vertices for a row with ``a`` of them). Returns the extreme and
-    the vertex code (bit k: qdd joint k at its upper end)."""
+    (0) enumerated (``2^a`` vertices for a row with ``a`` of them). ``known``: (value,
+    vertex code) per row of one vertex already evaluated (it is not evaluated again).
+    Returns the extreme and the vertex code (bit k: qdd joint k at its upper end)."""
     bodies = model.uncertain_bodies
     jb = model.joint_box
     _n, t = center.rest.shape
@@ -582,8 +621,17 @@ def _enumerate_rows(
     rot_lo, rot_hi = jb.rotor[joint_of, 0], jb.rotor[joint_of, 1]
     best = np.full(rows.size, -np.inf if upper else np.inf)
     best_code = np.zeros(rows.size, dtype=np.int64)
+    skip = np.full(rows.size, -1)
+    if known is not None:
+        best, best_code = known[0].copy(), known[1].copy()
+        # the combo number of the known vertex (bit rank[k] <-> ambiguous coordinate k)
+        skip = np.zeros(rows.size, dtype=np.int64)
+        for k in range(kq):
+            at_hi = (best_code >> k) & 1
+            skip |= np.where(amb[k], at_hi << np.maximum(rank[k], 0), 0)
+    side = "upper" if upper else "lower"
     for combo in range(2 ** int(n_amb.max(initial=0))):
-        sel = np.flatnonzero((combo >> n_amb) == 0)
+        sel = np.flatnonzero(((combo >> n_amb) == 0) & (skip != combo))
         if sel.size == 0:
             continue
         rest = rest_c[sel].copy()
@@ -602,7 +650,7 @@ def _enumerate_rows(
         a, b = rot_lo[sel] * diag, rot_hi[sel] * diag
         val = rest + (np.maximum(a, b) if upper else np.minimum(a, b))
         for bi, body in enumerate(bodies):
-            ex = body_extremes(body, ys[bi])
+            ex = body_extremes(body, ys[bi], side=side)
             val = val + (ex.upper if upper else ex.lower)
         better = val > best[sel] if upper else val < best[sel]
         best[sel] = np.where(better, val, best[sel])

@@ -143,6 +143,46 @@ class TrajectorySpec:
 
 
 @dataclass(frozen=True)
+class FilterSpec:
+    """The causal low-pass applied to the signal and (soundly) to its bounds.
+
+    ``kind``: ``"lowpass"`` (``order`` cascaded first-order sections, each with cutoff
+    ``cutoff_hz``; impulse response >= 0), ``"butterworth"`` (order ``order``, cutoff
+    ``cutoff_hz``; overshoots, handled by the h+/h- split), ``"moving_average"`` (window
+    ``window_s`` s) or ``"none"``.
+    """
+
+    kind: str = "lowpass"
+    order: int = 1
+    cutoff_hz: float | None = 5.0
+    window_s: float | None = None
+
+
+@dataclass(frozen=True)
+class DetectionSpec:
+    """The ``detection:`` section (``iacli detect``).
+
+    ``signal``: what the log's effort holds, ``"current"`` (A, converted with
+    ``motors.torque_per_amp``) or ``"torque"`` (N·m). ``acceleration``: ``"desired"``
+    (the controller's desired acceleration, eq. 20), ``"measured"`` (differentiated
+    measured velocity) or ``"auto"`` (desired when the log has it). ``merge_gap`` s:
+    events closer than this are merged. ``max_step``: a time step (s) above which the
+    stream is treated as interrupted (the filter restarts); ``None``: ``gap_factor`` x
+    the median step.
+    """
+
+    signal: str = "torque"
+    acceleration: str = "auto"
+    filter: FilterSpec = field(default_factory=FilterSpec)
+    joint_states_topic: str | None = None
+    controller_topic: str | None = None
+    time_source: str = "header"
+    merge_gap: float = 0.05
+    gap_factor: float = 5.0
+    max_step: float | None = None
+
+
+@dataclass(frozen=True)
 class Config:
     """A parsed and validated iacli configuration."""
 
@@ -154,6 +194,7 @@ class Config:
     payloads: tuple[Payload, ...]
     urdf_info: UrdfInfo = field(repr=False, compare=False)
     trajectory: TrajectorySpec | None = None
+    detection: DetectionSpec = field(default_factory=DetectionSpec)
 
     @property
     def joints(self) -> tuple[str, ...]:
@@ -359,7 +400,86 @@ def _payloads(ctx: _Ctx, obj: Any, key: str, info: UrdfInfo) -> tuple[Payload, .
 
 
 TOP_KEYS = ("robot", "limits", "motors", "friction", "disturbance", "acceleration_error",
-            "uncertainty", "trajectory")
+            "uncertainty", "trajectory", "detection")
+
+
+def _choice(ctx: _Ctx, m: dict[str, Any], key: str, full: str, allowed: tuple[str, ...],
+            default: str) -> str:
+    v = m.get(key, default)
+    if v not in allowed:
+        raise ctx.fail(full, f"expected one of {', '.join(allowed)}, got {v!r}")
+    return str(v)
+
+
+def _positive(ctx: _Ctx, obj: Any, key: str) -> float:
+    v = ctx.number(obj, key)
+    if v <= 0:
+        raise ctx.fail(key, f"must be > 0, got {v:g}")
+    return v
+
+
+def _filter(ctx: _Ctx, obj: Any) -> FilterSpec:
+    if obj is None:
+        return FilterSpec()
+    key = "detection.filter"
+    m = ctx.mapping(obj, key, ("type", "order", "cutoff_hz", "window_s"))
+    kind = _choice(ctx, m, "type", f"{key}.type",
+                   ("lowpass", "butterworth", "moving_average", "none"), "lowpass")
+    if kind == "none":
+        for k in ("order", "cutoff_hz", "window_s"):
+            if k in m:
+                raise ctx.fail(f"{key}.{k}", "not used by type none")
+        return FilterSpec("none", 0, None, None)
+    if kind == "moving_average":
+        for k in ("order", "cutoff_hz"):
+            if k in m:
+                raise ctx.fail(f"{key}.{k}", "not used by type moving_average (use window_s)")
+        if "window_s" not in m:
+            raise ctx.fail(f"{key}.window_s", "missing (needed by type moving_average)")
+        return FilterSpec("moving_average", 0, None,
+                          _positive(ctx, m["window_s"], f"{key}.window_s"))
+    if "window_s" in m:
+        raise ctx.fail(f"{key}.window_s", f"not used by type {kind} (use cutoff_hz)")
+    order = m.get("order", 1 if kind == "lowpass" else 2)
+    if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 8:
+        raise ctx.fail(f"{key}.order", f"expected an integer 1..8, got {order!r}")
+    cutoff = _positive(ctx, m.get("cutoff_hz", 5.0), f"{key}.cutoff_hz")
+    return FilterSpec(kind, order, cutoff, None)
+
+
+def _detection(ctx: _Ctx, obj: Any, tpa: tuple[Interval, ...] | None) -> DetectionSpec:
+    if obj is None:
+        return DetectionSpec()
+    key = "detection"
+    m = ctx.mapping(obj, key, ("signal", "acceleration", "filter", "topics", "time_source",
+                               "merge_gap", "gap_factor", "max_step"))
+    signal = _choice(ctx, m, "signal", f"{key}.signal", ("torque", "current"), "torque")
+    if signal == "current" and tpa is None:
+        raise ctx.fail("motors.torque_per_amp", "missing, needed by detection.signal: current")
+    accel = _choice(ctx, m, "acceleration", f"{key}.acceleration",
+                    ("auto", "desired", "measured"), "auto")
+    topics = ctx.mapping(m.get("topics"), f"{key}.topics", ("joint_states", "controller"))
+    for tk, tv in topics.items():
+        if tv is not None and not isinstance(tv, str):
+            raise ctx.fail(f"{key}.topics.{tk}", f"expected a topic name, got {tv!r}")
+    controller = topics.get("controller")
+    if controller in ("auto",):
+        controller = None
+    elif controller in ("none",):
+        controller = ""
+    time_source = _choice(ctx, m, "time_source", f"{key}.time_source", ("header", "log"),
+                          "header")
+    merge_gap = ctx.number(m.get("merge_gap", 0.05), f"{key}.merge_gap")
+    if merge_gap < 0:
+        raise ctx.fail(f"{key}.merge_gap", f"must be >= 0 s, got {merge_gap:g}")
+    gap_factor = ctx.number(m.get("gap_factor", 5.0), f"{key}.gap_factor")
+    if gap_factor <= 1:
+        raise ctx.fail(f"{key}.gap_factor", f"must be > 1, got {gap_factor:g}")
+    max_step = (None if m.get("max_step") is None
+                else _positive(ctx, m["max_step"], f"{key}.max_step"))
+    return DetectionSpec(signal, accel, _filter(ctx, m.get("filter")),
+                         topics.get("joint_states"), controller, time_source, merge_gap,
+                         gap_factor, max_step)
 
 
 def _positions(ctx: _Ctx, obj: Any, key: str, n: int) -> tuple[float, ...]:
@@ -539,6 +659,7 @@ def parse_config(data: Any, path: Path) -> Config:
         links.append(_link_uncertainty(ctx, lk, spec, key, info))
     payloads = _payloads(ctx, unc.get("payload"), "uncertainty.payload", info)
     trajectory = _trajectory(ctx, top.get("trajectory"), len(joints))
+    detection = _detection(ctx, top.get("detection"), tpa)
     return Config(
         path=path,
         robot=RobotConfig(urdf_path, joints, tuple(locked), gravity),
@@ -548,6 +669,7 @@ def parse_config(data: Any, path: Path) -> Config:
         payloads=payloads,
         urdf_info=info,
         trajectory=trajectory,
+        detection=detection,
     )
 
 

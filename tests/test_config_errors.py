@@ -170,8 +170,35 @@ MUTATIONS = [
     pytest.param(
         lambda d: set_in(d, "colour", "red"), "colour",
         "unknown key (allowed: robot, limits, motors, friction, disturbance, "
-        "acceleration_error, uncertainty, trajectory)",
+        "acceleration_error, uncertainty, trajectory, detection)",
         id="unknown-top-level-key"),
+    pytest.param(
+        lambda d: set_in(d, "detection.signal", "voltage"), "detection.signal",
+        "expected one of torque, current, got 'voltage'", id="detection-signal"),
+    pytest.param(
+        lambda d: set_in(d, "detection.filter", {"type": "kalman"}), "detection.filter.type",
+        "expected one of lowpass, butterworth, moving_average, none, got 'kalman'",
+        id="detection-filter-type"),
+    pytest.param(
+        lambda d: set_in(d, "detection.filter", {"type": "lowpass", "cutoff_hz": 0}),
+        "detection.filter.cutoff_hz", "must be > 0, got 0", id="detection-cutoff"),
+    pytest.param(
+        lambda d: set_in(d, "detection.filter", {"type": "butterworth", "order": 9}),
+        "detection.filter.order", "expected an integer 1..8, got 9", id="detection-order"),
+    pytest.param(
+        lambda d: set_in(d, "detection.filter", {"type": "moving_average"}),
+        "detection.filter.window_s", "missing (needed by type moving_average)",
+        id="detection-window"),
+    pytest.param(
+        lambda d: set_in(d, "detection.merge_gap", -1), "detection.merge_gap",
+        "must be >= 0 s, got -1", id="detection-merge-gap"),
+    pytest.param(
+        lambda d: set_in(d, "detection.topics", {"joint_states": 3}),
+        "detection.topics.joint_states", "expected a topic name, got 3",
+        id="detection-topic"),
+    pytest.param(
+        lambda d: set_in(d, "detection.time_source", "wall"), "detection.time_source",
+        "expected one of header, log, got 'wall'", id="detection-time-source"),
     pytest.param(
         lambda d: set_in(d, "robot.foo", 1), "robot.foo",
         "unknown key (allowed: urdf, joints, locked, gravity)",

@@ -279,10 +279,17 @@ def scale(
         write_scale_markdown(out, model, traj, out_traj, res, rep)
 
 
+# commands in their own modules register themselves on ``app``
+from iacli.cli import detect_cmd  # noqa: E402, F401
+
+
 def main() -> None:
     """Console-script entry point."""
     app()
 
 
 if __name__ == "__main__":  # pragma: no cover
-    main()
+    # run the imported module's app (the one the command modules registered on)
+    from iacli.cli.main import main as _main
+
+    _main()

@@ -39,6 +39,9 @@ class LogSpec:
     with that type; ``""``: do not read desired values). ``time_source``: ``"header"``
     (message header stamp; log time where the stamp is zero) or ``"log"`` (receive time).
     ``gap_factor``: a step larger than this times the median step is reported as a gap.
+    ``max_joint_age`` (s): when JointState messages carry subsets of the joints, a joint
+    missing from a sample's messages is filled with its latest value if that is at most
+    this old (docs/logs.md, "joining by name").
     """
 
     joints: tuple[str, ...]
@@ -46,6 +49,7 @@ class LogSpec:
     controller_topic: str | None = None
     time_source: TimeSource = "header"
     gap_factor: float = 5.0
+    max_joint_age: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -93,7 +97,8 @@ class LogReport:
     happened; ``gaps``: time steps larger than ``gap_factor`` times the median step;
     ``truncated``: the file ends early (salvaged up to the cut); ``lost``: what the
     truncation cost (e.g. ``"1234 bytes"``); ``topics``: role -> topic actually used;
-    ``warnings``: one-line messages for the user.
+    ``warnings``: one-line messages for the user; ``unit_note``: the note a writer stored
+    with the log (``write_log(..., unit_note=)``, e.g. "effort in A"), "" if none.
     """
 
     path: str
@@ -108,6 +113,7 @@ class LogReport:
     time_source: str = "header"
     has_desired: tuple[str, ...] = ()
     warnings: list[str] = field(default_factory=list)
+    unit_note: str = ""
 
     def skip(self, reason: str, count: int = 1, where: tuple[float, int] | None = None) -> None:
         """Count ``count`` dropped items under ``reason`` (first 5 locations kept)."""
@@ -126,3 +132,26 @@ class LogReader(Protocol):
     def chunks(self, size: int = 65536) -> Iterator[LogChunk]:
         """Yield blocks of at most ``size`` samples until the input is exhausted."""
         ...
+
+
+class MemoryLog:
+    """A :class:`LogReader` over one in-memory :class:`LogChunk` (library use, tests)."""
+
+    def __init__(self, chunk: LogChunk, name: str = "<memory>") -> None:
+        self._chunk = chunk
+        self.report = LogReport(name, "memory")
+
+    def chunks(self, size: int = 65536) -> Iterator[LogChunk]:
+        c = self._chunk
+        t = len(c)
+        idx = c.index if c.index is not None else np.arange(t, dtype=np.int64)
+        for s in range(0, t, size):
+            sl = slice(s, min(t, s + size))
+
+            def cut(a: FloatArray | None, sl: slice = sl) -> FloatArray | None:
+                return None if a is None else a[sl]
+
+            self.report.samples += sl.stop - sl.start
+            yield LogChunk(c.t[sl], c.position[sl], c.velocity[sl], c.effort[sl],
+                           cut(c.desired_position), cut(c.desired_velocity),
+                           cut(c.desired_acceleration), idx[sl])

@@ -1,0 +1,5 @@
+"""``python -m iacli``: the command line."""
+
+from iacli.cli.main import main
+
+main()

@@ -1,0 +1,120 @@
+"""``iacli detect`` and ``iacli simulate`` (registered on the app in :mod:`iacli.cli.main`)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from iacli.cli.main import (
+    ConfigArg,
+    MethodChoice,
+    OutputFormat,
+    VerboseOpt,
+    _log_level,
+    app,
+    handle_errors,
+)
+
+EXIT_COLLISION = 1
+
+
+class _Progress:
+    """A one-line sample counter on stderr (only on a terminal)."""
+
+    def __init__(self, name: str, enabled: bool) -> None:
+        self.name = name
+        self.enabled = enabled and sys.stderr.isatty()
+        self.last = 0
+
+    def __call__(self, samples: int) -> None:
+        if self.enabled and samples - self.last >= 50_000:
+            self.last = samples
+            sys.stderr.write(f"\r{self.name}: {samples} samples")
+            sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.enabled and self.last:
+            sys.stderr.write("\r" + " " * (len(self.name) + 24) + "\r")
+            sys.stderr.flush()
+
+
+@app.command()
+@handle_errors
+def detect(
+    config: ConfigArg,
+    logs: Annotated[list[Path], typer.Argument(
+        help="Logs: .csv, ROS 1 .bag, ROS 2 bag (directory, .db3, .mcap), plain .mcap.",
+        metavar="LOG...", show_default=False)],
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", metavar="DIR",
+        help="Write report.json, envelope.csv, report.md + PNGs and report.mcap here (one "
+        "subdirectory per log and summary.json when several logs are given).")] = None,
+    fmt: Annotated[OutputFormat, typer.Option("--format", help="stdout format.")
+                   ] = OutputFormat.table,
+    method: Annotated[MethodChoice, typer.Option(
+        help="exact: tightest envelope for the box; ianea: the paper's interval "
+        "Newton-Euler (wider, faster).")] = MethodChoice.exact,
+    jobs: Annotated[int, typer.Option(
+        "--jobs", "-j", min=1, help="Worker processes for the envelope.")] = 1,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q",
+                                        help="No progress line on stderr.")] = False,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Replay logs through the filtered interval collision detector.
+
+    A sample whose filtered signal (detection.signal: torque or current) leaves its
+    filtered guaranteed envelope on any joint is a collision; in free motion inside the
+    declared uncertainty no alarm is possible. Exit codes: 0 no collision, 1 collision
+    detected, 2 bad input.
+    """
+    _log_level(verbose)
+    import json
+
+    from iacli.config import load_config
+    from iacli.detection.detector import Detector
+    from iacli.dynamics.model import build_model
+    from iacli.errors import ConfigError
+    from iacli.reports.detect_report import events_table, run_and_report, write_json
+
+    cfg = load_config(config)
+    if out is not None and out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: --out must be a directory")
+    for p in logs:
+        if not p.exists():
+            raise ConfigError(f"{p}: log not found")
+    det = Detector(build_model(cfg), method.value, jobs)
+    reports: list[dict[str, Any]] = []
+    stems: dict[str, int] = {}
+    for p in logs:
+        sub = None
+        if out is not None:
+            if len(logs) == 1:
+                sub = out
+            else:
+                stem = p.name
+                stems[stem] = stems.get(stem, 0) + 1
+                sub = out / (stem if stems[stem] == 1 else f"{stem}.{stems[stem]}")
+        prog = _Progress(p.name, not quiet)
+        try:
+            result, data = run_and_report(det, p, config, sub, prog)
+        finally:
+            prog.done()
+        for w in data["warnings"]:
+            typer.echo(f"iacli: warning: {p}: {w}", err=True)
+        reports.append(data)
+        if fmt is OutputFormat.table:
+            typer.echo(events_table(data))
+    collision = any(r["collision"] for r in reports)
+    summary = {"command": "detect", "collision": collision,
+               "logs": [{"log": r["log"], "collision": r["collision"],
+                         "events": len(r["events"])} for r in reports]}
+    if fmt is OutputFormat.json:
+        typer.echo(json.dumps(reports[0] if len(reports) == 1 else
+                              {**summary, "reports": reports}, indent=2))
+    if out is not None and len(logs) > 1:
+        write_json(out / "summary.json", summary)
+    if collision:
+        raise typer.Exit(EXIT_COLLISION)

@@ -1,0 +1,412 @@
+"""The filtered interval collision detector (paper sec. III-B, eqs. 20-26).
+
+Per sample of a log: the guaranteed envelope of the measured signal (torque, or current
+through ``motors.torque_per_amp``) at the measured position and velocity, with the
+acceleration interval ``[qdd] = qdd_source + acceleration_error`` (eq. 20), modified Coulomb
+friction (eq. 21) and disturbance ``[d]``; the signal and the bounds go through the same
+causal filter (bounds soundly: :mod:`iacli.detection.filters`); a sample whose filtered
+signal is outside its filtered bounds on any joint is a collision (no false alarm is
+possible while the robot stays inside its declared uncertainty).
+
+Acceleration source (``detection.acceleration``): the controller's desired acceleration
+(``desired``); else the backward difference of the desired velocity; else (``measured``)
+the backward difference of the measured velocity. A differentiated velocity carries noise
+and a lag of half a step: ``acceleration_error`` must cover it. The detector estimates the
+noise of the differentiated signal (robust scale of its second difference) and warns when
+4 sigma of it exceeds the configured ``acceleration_error``.
+
+Everything streams: a log is processed chunk by chunk with the filter, differentiation
+and event state carried over, so memory does not grow with the log.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iacli.config import Config, load_config
+from iacli.detection.events import Event, EventBuilder
+from iacli.detection.filters import BoundFilter, impulse_response
+from iacli.dynamics.envelope import torque_envelope
+from iacli.dynamics.model import RobotModel, build_model
+from iacli.errors import IacliError
+from iacli.logs.base import LogChunk, LogReader, LogReport, LogSpec
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+
+
+class BlockSink(Protocol):
+    """Receives every processed block (reports: envelope.csv, MCAP, plots)."""
+
+    def push(self, block: DetectedBlock) -> None: ...
+
+
+@dataclass(frozen=True)
+class DetectedBlock:
+    """One processed block: ``t`` (T,) s, ``index`` (T,) sample numbers; ``signal``,
+    ``lower``, ``upper`` (T, n) filtered, signal unit; ``residual`` (T, n) = filtered signal
+    minus filtered nominal ``c_0`` (eq. 25); ``c0`` (T, n); ``excess`` (T, n) >= 0 outside."""
+
+    t: FloatArray
+    index: NDArray[np.int64]
+    signal: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    c0: FloatArray
+    excess: FloatArray
+
+    @property
+    def residual(self) -> FloatArray:
+        return np.asarray(self.signal - self.c0)
+
+
+@dataclass
+class DetectionResult:
+    """Outcome of one log: events and everything the report needs."""
+
+    path: str
+    log: LogReport
+    joints: tuple[str, ...]
+    unit: str
+    method: str
+    acceleration_source: str
+    filter: dict[str, Any]
+    events: list[Event]
+    samples: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)
+    interruptions: list[tuple[float, float]] = field(default_factory=list)
+    width_mean: list[float] = field(default_factory=list)
+    width_min: list[float] = field(default_factory=list)
+    accel_noise: list[float] | None = None
+    warnings: list[str] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    duration_s: float = 0.0
+
+    @property
+    def collision(self) -> bool:
+        return bool(self.events)
+
+    @property
+    def unit_label(self) -> str:
+        return "A" if self.unit == "current" else "N·m"
+
+
+# --------------------------------------------------------------------------- workers
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(cfg: Config) -> None:
+    _WORKER["model"] = build_model(cfg)
+
+
+def _envelope_job(args: tuple[Any, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    q, qd, qdd, method, unit = args
+    env = torque_envelope(_WORKER["model"], q, qd, (qdd, qdd), method=method, unit=unit)
+    return env.lower, env.upper, env.nominal
+
+
+# --------------------------------------------------------------------------- detector
+
+
+@dataclass
+class _Prepared:
+    t: FloatArray
+    index: NDArray[np.int64]
+    q: FloatArray
+    qd: FloatArray
+    qdd: FloatArray
+    effort: FloatArray
+    restart: NDArray[np.bool_]     # (T,) the filter restarts at this sample
+
+
+class Detector:
+    """Streams logs through the envelope, the filter and the event builder.
+
+    ``model``: built from the config; ``method`` ``"exact"`` or ``"ianea"``; ``jobs`` > 1
+    computes envelopes of consecutive chunks in worker processes (same results).
+    """
+
+    def __init__(self, model: RobotModel, method: str = "exact", jobs: int = 1,
+                 chunk: int = 16384) -> None:
+        self.model = model
+        self.cfg: Config = model.config
+        self.spec = self.cfg.detection
+        self.method = method
+        self.jobs = max(1, jobs)
+        self.chunk = chunk
+        self.unit = self.spec.signal
+
+    # ------------------------------------------------------------------ public
+
+    def run(self, reader: LogReader, sinks: tuple[BlockSink, ...] = (),
+            progress: Callable[[int], None] | None = None) -> DetectionResult:
+        """Process one opened log to the end."""
+        t0 = time.perf_counter()
+        n = self.cfg.n
+        res = DetectionResult(reader.report.path, reader.report, self.cfg.joints, self.unit,
+                              self.method, "", {}, [])
+        builder = EventBuilder(self.cfg.joints, self.spec.merge_gap)
+        state = _StreamState(n)
+        filt: BoundFilter | None = None
+        nom_filt: BoundFilter | None = None
+        width_sum = np.zeros(n)
+        width_min = np.full(n, np.inf)
+        first_t = last_t = math.nan
+        pool = (ProcessPoolExecutor(self.jobs, initializer=_worker_init,
+                                    initargs=(self.cfg,)) if self.jobs > 1 else None)
+        pending: deque[tuple[_Prepared, Future[Any] | tuple[Any, ...]]] = deque()
+
+        def envelope(p: _Prepared) -> Future[Any] | tuple[Any, ...]:
+            if pool is not None:
+                return pool.submit(_envelope_job, (p.q, p.qd, p.qdd, self.method, self.unit))
+            env = torque_envelope(self.model, p.q, p.qd, (p.qdd, p.qdd),
+                                  method=self.method,  # type: ignore[arg-type]
+                                  unit=self.unit)  # type: ignore[arg-type]
+            return env.lower, env.upper, env.nominal
+
+        def finish_one() -> None:
+            nonlocal filt, nom_filt, first_t, last_t
+            p, fut = pending.popleft()
+            lower, upper, nominal = fut.result() if isinstance(fut, Future) else fut
+            if filt is None or nom_filt is None:
+                fs = state.rate()
+                h = impulse_response(self.spec.filter, fs)
+                filt = BoundFilter(h, n)
+                nom_filt = BoundFilter(h, n)
+                res.filter = {**vars(self.spec.filter), "sample_rate_hz": fs, "taps": len(h),
+                              "nonnegative_response": filt.nonneg,
+                              "delay_s": filt.delay_samples / fs}
+            # restart the filter at interruptions: process the block in pieces
+            cuts = [0, *np.flatnonzero(p.restart).tolist(), len(p.t)]
+            for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+                if b <= a:
+                    continue
+                if p.restart[a]:
+                    filt.reset()
+                    nom_filt.reset()
+                sl = slice(a, b)
+                xs, lo_f, hi_f = filt.push(p.effort[sl], lower[sl], upper[sl])
+                c0, _, _ = nom_filt.push(nominal[sl], nominal[sl], nominal[sl])
+                exc = builder.push(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0)
+                blk = DetectedBlock(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0, exc)
+                for s in sinks:
+                    s.push(blk)
+                w = hi_f - lo_f
+                width_sum[:] += w.sum(axis=0)
+                width_min[:] = np.minimum(width_min, w.min(axis=0))
+            res.samples += len(p.t)
+            if math.isnan(first_t):
+                first_t = float(p.t[0])
+            last_t = float(p.t[-1])
+            if progress is not None:
+                progress(res.samples)
+
+        try:
+            for chunk in reader.chunks(self.chunk):
+                p = self._prepare(chunk, state, res)
+                if p is None:
+                    continue
+                pending.append((p, envelope(p)))
+                while len(pending) > self.jobs:
+                    finish_one()
+            while pending:
+                finish_one()
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+        res.events = builder.finish()
+        res.acceleration_source = state.source or "none"
+        res.interruptions = state.interruptions
+        if res.samples:
+            res.width_mean = (width_sum / res.samples).tolist()
+            res.width_min = width_min.tolist()
+            res.duration_s = last_t - first_t
+        res.accel_noise = state.noise_estimate()
+        self._noise_warning(res)
+        for reason, count in state.skipped.items():
+            res.skipped[reason] = res.skipped.get(reason, 0) + count
+        res.elapsed_s = time.perf_counter() - t0
+        return res
+
+    # ------------------------------------------------------------------ internals
+
+    def _noise_warning(self, res: DetectionResult) -> None:
+        if res.accel_noise is None or res.acceleration_source == "desired_acceleration":
+            return
+        err = self.cfg.terms.acceleration_error
+        for j, (name, sig) in enumerate(zip(self.cfg.joints, res.accel_noise, strict=True)):
+            half = min(-err[j].lo, err[j].hi)
+            if 4.0 * sig > half:
+                res.warnings.append(
+                    f"{name}: the differentiated {res.acceleration_source} has noise "
+                    f"~{sig:.3g} rad/s^2 (1 sigma), more than a quarter of acceleration_error "
+                    f"({err[j]}): false alarms are possible; widen acceleration_error or log "
+                    f"desired accelerations")
+
+    def _prepare(self, chunk: LogChunk, st: _StreamState, res: DetectionResult
+                 ) -> _Prepared | None:
+        t = np.asarray(chunk.t, float)
+        if t.size == 0:
+            return None
+        index = (np.asarray(chunk.index, np.int64) if chunk.index is not None
+                 else np.arange(st.count, st.count + t.size, dtype=np.int64))
+        st.count += t.size
+        st.observe_rate(t)
+        max_step = self.spec.max_step or self.spec.gap_factor * st.median_step()
+        prev_t = np.concatenate([[st.last_t], t[:-1]])
+        dt = t - prev_t
+        restart = ~(dt <= max_step)            # NaN (first sample) -> restart
+        for k in np.flatnonzero(restart):
+            if not math.isnan(prev_t[k]):
+                st.interruptions.append((float(prev_t[k]), float(t[k])))
+        st.last_t = float(t[-1])
+
+        q = np.asarray(chunk.position, float)
+        qd = np.asarray(chunk.velocity, float)
+        # velocity: measured, else backward difference of positions
+        if np.isnan(qd).any():
+            dq = _backward_diff(q, st.last_q, dt, restart)
+            qd = np.where(np.isnan(qd), dq, qd)
+        st.last_q = q[-1].copy()
+        src = self._source(chunk, st, res.path)
+        if src == "desired_acceleration":
+            assert chunk.desired_acceleration is not None
+            qdd = np.asarray(chunk.desired_acceleration, float)
+        else:
+            base = (np.asarray(chunk.desired_velocity, float) if src == "desired_velocity"
+                    and chunk.desired_velocity is not None else qd)
+            qdd = _backward_diff(base, st.last_v, dt, restart)
+            st.note_noise(base, dt, restart)
+            st.last_v = base[-1].copy()
+        st.last_qd = qd[-1].copy()
+        effort = np.asarray(chunk.effort, float)
+        ok = (np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1)
+              & np.isfinite(qdd).all(axis=1) & np.isfinite(effort).all(axis=1))
+        if not ok.all():
+            bad = ~ok
+            why = ("no desired acceleration" if src.startswith("desired") else
+                   "no derivative (first sample of a segment)")
+            st.skip(why, int(bad.sum()))
+            res.log.skip(f"detector: {why}", int(bad.sum()),
+                         (float(t[bad][0]), int(index[bad][0])))
+            # the sample after a skipped one restarts the filter
+            nxt = np.concatenate([[False], bad[:-1]])
+            restart = restart | nxt
+            keep = np.flatnonzero(ok)
+            if keep.size == 0:
+                return None
+            t, index, q, qd, qdd, effort, restart = (a[keep] for a in (t, index, q, qd, qdd,
+                                                                        effort, restart))
+        return _Prepared(t, index, q, qd, qdd, effort, restart)
+
+    def _source(self, chunk: LogChunk, st: _StreamState, path: str) -> str:
+        if st.source is not None:
+            return st.source
+        mode = self.spec.acceleration
+        has_acc = (chunk.desired_acceleration is not None
+                   and bool(np.isfinite(chunk.desired_acceleration).any()))
+        has_vel = (chunk.desired_velocity is not None
+                   and bool(np.isfinite(chunk.desired_velocity).any()))
+        if mode == "desired" and not (has_acc or has_vel):
+            raise IacliError(f"{path}: detection.acceleration is desired, but the log has no "
+                             "desired acceleration or velocity (controller state)")
+        if mode == "measured":
+            st.source = "measured_velocity"
+        elif has_acc:
+            st.source = "desired_acceleration"
+        elif has_vel:
+            st.source = "desired_velocity"
+        else:
+            st.source = "measured_velocity"
+        log.info("acceleration source: %s", st.source)
+        return st.source
+
+
+def _backward_diff(a: FloatArray, last: FloatArray | None, dt: FloatArray,
+                   restart: NDArray[np.bool_]) -> FloatArray:
+    """Backward difference (T, n) of ``a`` (T, n) with steps ``dt`` (T,); NaN where the
+    previous sample is unknown (stream start or interruption)."""
+    prev = np.concatenate([(last if last is not None else np.full(a.shape[1], np.nan))[None],
+                           a[:-1]], axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = (a - prev) / dt[:, None]
+    d[restart] = np.nan
+    return d
+
+
+class _StreamState:
+    """Carry-over between chunks: last values, step statistics, the source, counters."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.count = 0
+        self.last_t = math.nan
+        self.last_q: FloatArray | None = None
+        self.last_qd: FloatArray | None = None
+        self.last_v: FloatArray | None = None
+        self.source: str | None = None
+        self.steps: list[float] = []
+        self.interruptions: list[tuple[float, float]] = []
+        self.skipped: dict[str, int] = {}
+        self._noise: list[FloatArray] = []
+
+    def observe_rate(self, t: FloatArray) -> None:
+        if len(self.steps) < 4096 and t.size > 1:
+            self.steps.extend(np.diff(t)[:4096].tolist())
+
+    def median_step(self) -> float:
+        return float(np.median(self.steps)) if self.steps else math.inf
+
+    def rate(self) -> float:
+        m = self.median_step()
+        return 1.0 / m if math.isfinite(m) and m > 0 else 1.0
+
+    def skip(self, why: str, count: int) -> None:
+        self.skipped[why] = self.skipped.get(why, 0) + count
+
+    def note_noise(self, v: FloatArray, dt: FloatArray, restart: NDArray[np.bool_]) -> None:
+        if len(self._noise) >= 64 or v.shape[0] < 8:
+            return
+        d2 = np.diff(v, 2, axis=0)
+        step = np.median(dt[np.isfinite(dt) & ~restart]) if np.any(~restart) else math.nan
+        if not math.isfinite(step) or step <= 0:
+            return
+        mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+        # white velocity noise s: second difference has std sqrt(6) s, the backward
+        # difference quotient sqrt(2) s / dt
+        self._noise.append(1.4826 * mad / math.sqrt(3.0) / step)
+
+    def noise_estimate(self) -> list[float] | None:
+        if not self._noise:
+            return None
+        return [float(x) for x in np.median(np.stack(self._noise), axis=0)]
+
+
+def log_spec(cfg: Config) -> LogSpec:
+    """The :class:`~iacli.logs.base.LogSpec` for this config's ``detection:`` section."""
+    d = cfg.detection
+    return LogSpec(cfg.joints, d.joint_states_topic, d.controller_topic,
+                   "log" if d.time_source == "log" else "header", d.gap_factor)
+
+
+def detect_logs(cfg_path: str | Path, logs: list[str | Path], method: str = "exact",
+                jobs: int = 1) -> Iterator[DetectionResult]:
+    """Library convenience: run the detector over several logs (no report files)."""
+    from iacli.logs import open_log
+
+    cfg = load_config(cfg_path)
+    det = Detector(build_model(cfg), method, jobs)
+    for p in logs:
+        yield det.run(open_log(p, log_spec(cfg)))

@@ -1,0 +1,393 @@
+"""Reports of ``iacli detect``: report.json, envelope.csv, report.md + PNGs, report.mcap.
+
+The per-sample outputs (envelope.csv, report.mcap, the plot buffers) are block sinks fed
+while the log streams (:class:`~iacli.detection.detector.BlockSink`), so memory stays flat;
+each file is written under a temporary name and renamed when complete (atomic).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iacli import __version__
+from iacli.detection.detector import DetectedBlock, DetectionResult
+from iacli.errors import IacliError
+from iacli.reports.atomic import atomic_open
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+
+
+def sha256_path(path: Path) -> str:
+    """SHA-256 of a file, or of a directory's files (sorted relative names and contents)."""
+    h = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for f in files:
+        if path.is_dir():
+            h.update(str(f.relative_to(path)).encode() + b"\0")
+        with f.open("rb") as fh:
+            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+class _AtomicFile:
+    """A binary or text file that appears under ``path`` only after :meth:`commit`."""
+
+    def __init__(self, path: Path, binary: bool = False) -> None:
+        if not path.parent.exists():
+            raise IacliError(f"{path}: output directory {path.parent} does not exist")
+        self.path = path
+        fd, self.tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        self.fh: IO[Any] = (os.fdopen(fd, "wb") if binary
+                            else os.fdopen(fd, "w", encoding="utf-8", newline=""))
+
+    def commit(self) -> None:
+        self.fh.close()
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        self.fh.close()
+        if os.path.exists(self.tmp):
+            os.unlink(self.tmp)
+
+
+class EnvelopeCsv:
+    """``envelope.csv``: per sample ``t`` and per joint the filtered signal, filtered lower
+    and upper bounds, residual (eq. 25) and the flag ``outside`` (0/1)."""
+
+    def __init__(self, path: Path, joints: tuple[str, ...], unit: str) -> None:
+        self.f = _AtomicFile(path)
+        cols = ["sample", "t"]
+        for j in joints:
+            cols += [f"{j}/signal", f"{j}/lower", f"{j}/upper", f"{j}/residual", f"{j}/outside"]
+        self.f.fh.write(f"# iacli {__version__} detect envelope, unit {unit}\n")
+        self.f.fh.write(",".join(cols) + "\n")
+        self.n = len(joints)
+
+    def push(self, b: DetectedBlock) -> None:
+        n = self.n
+        arr = np.empty((len(b.t), 2 + 5 * n))
+        arr[:, 0] = b.index
+        arr[:, 1] = b.t
+        arr[:, 2::5] = b.signal
+        arr[:, 3::5] = b.lower
+        arr[:, 4::5] = b.upper
+        arr[:, 5::5] = b.residual
+        arr[:, 6::5] = b.excess > 0
+        fmt = ",".join(["%d", "%.9f"] + ["%.9g", "%.9g", "%.9g", "%.9g", "%d"] * n)
+        np.savetxt(self.f.fh, arr, fmt=fmt)
+
+    def close(self) -> None:
+        self.f.commit()
+
+
+class PlotBuffer:
+    """Min/max decimation of signal and bounds for the figures (bounded memory): at most
+    ``2 * bins`` points per series, merged pairwise when full."""
+
+    def __init__(self, n: int, bins: int = 3000) -> None:
+        self.bins = bins
+        self.n = n
+        self.t: list[FloatArray] = []
+        self.size = 1          # samples per bin
+        self._rows: list[FloatArray] = []   # each (k, 1 + 6n): t, min/max of sig, lo, hi
+        self._pending: FloatArray | None = None
+
+    def push(self, b: DetectedBlock) -> None:
+        data = np.concatenate([b.t[:, None], b.signal, b.lower, b.upper], axis=1)
+        if self._pending is not None:
+            data = np.concatenate([self._pending, data])
+            self._pending = None
+        full = (len(data) // self.size) * self.size
+        if full < len(data):
+            self._pending = data[full:]
+            data = data[:full]
+        if len(data):
+            self._rows.append(self._reduce(data, self.size))
+        total = sum(len(r) for r in self._rows)
+        if total > 2 * self.bins:
+            merged = np.concatenate(self._rows)
+            if len(merged) % 2:
+                merged, tail = merged[:-1], merged[-1:]
+            else:
+                tail = merged[:0]
+            mn = np.minimum(merged[0::2], merged[1::2])
+            mx = np.maximum(merged[0::2], merged[1::2])
+            out = np.concatenate([merged[0::2, :1], mn[:, 1:1 + 3 * self.n],
+                                  mx[:, 1 + 3 * self.n:]], axis=1)
+            self._rows = [out, tail] if len(tail) else [out]
+            self.size *= 2
+
+    def _reduce(self, data: FloatArray, size: int) -> FloatArray:
+        n3 = 3 * self.n
+        if size == 1:
+            return np.concatenate([data[:, :1], data[:, 1:], data[:, 1:]], axis=1)
+        d = data.reshape(-1, size, data.shape[1])
+        return np.concatenate([d[:, 0, :1], d[:, :, 1:1 + n3].min(axis=1),
+                               d[:, :, 1:1 + n3].max(axis=1)], axis=1)
+
+    def series(self) -> FloatArray:
+        """(k, 1 + 6n): t, then min of (signal, lower, upper), then max of the same."""
+        rows = list(self._rows)
+        if self._pending is not None and len(self._pending):
+            rows.append(self._reduce(self._pending, 1))
+        return np.concatenate(rows) if rows else np.zeros((0, 1 + 6 * self.n))
+
+
+class McapReport:
+    """``report.mcap``: channel ``/iacli/envelope`` (JSON per sample: t, signal, lower, upper,
+    residual arrays in configured joint order) and ``/iacli/events`` (foxglove.Log)."""
+
+    def __init__(self, path: Path, joints: tuple[str, ...], unit: str) -> None:
+        from mcap.writer import Writer
+
+        self.f = _AtomicFile(path, binary=True)
+        self.w = Writer(self.f.fh)
+        self.w.start(profile="", library=f"iacli {__version__}")
+        arr = {"type": "array", "items": {"type": "number"}}
+        env_schema = self.w.register_schema(
+            name="iacli.Envelope", encoding="jsonschema",
+            data=json.dumps({"type": "object", "title": f"iacli envelope ({unit})",
+                             "properties": {"t": {"type": "number"},
+                                            "joints": {"type": "array",
+                                                       "items": {"type": "string"}},
+                                            "signal": arr, "lower": arr, "upper": arr,
+                                            "residual": arr, "outside": arr}}).encode())
+        log_schema = self.w.register_schema(
+            name="foxglove.Log", encoding="jsonschema", data=json.dumps(_FOXGLOVE_LOG).encode())
+        self.env_ch = self.w.register_channel("/iacli/envelope", "json", env_schema)
+        self.log_ch = self.w.register_channel("/iacli/events", "json", log_schema)
+        self.joints = list(joints)
+        self.seq = 0
+
+    def push(self, b: DetectedBlock) -> None:
+        res = b.residual
+        out = (b.excess > 0).astype(int)
+        for k in range(len(b.t)):
+            ns = int(round(float(b.t[k]) * 1e9))
+            msg = {"t": float(b.t[k]), "joints": self.joints,
+                   "signal": b.signal[k].tolist(), "lower": b.lower[k].tolist(),
+                   "upper": b.upper[k].tolist(), "residual": res[k].tolist(),
+                   "outside": out[k].tolist()}
+            self.w.add_message(self.env_ch, log_time=max(ns, 0), publish_time=max(ns, 0),
+                               data=json.dumps(msg).encode(), sequence=self.seq)
+            self.seq += 1
+
+    def close(self, result: DetectionResult) -> None:
+        for e in result.events:
+            ns = max(0, int(round(e.t_start * 1e9)))
+            peaks = ", ".join(f"{p.joint} {p.excess:.3g} {result.unit_label} "
+                              f"({100 * p.relative:.0f} % of width)" for p in e.peaks.values())
+            msg = {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9}, "level": 4,
+                   "message": f"collision {e.t_start:.3f}-{e.t_end:.3f} s: {peaks}",
+                   "name": "iacli.detect", "file": result.path, "line": 0}
+            self.w.add_message(self.log_ch, log_time=ns, publish_time=ns,
+                               data=json.dumps(msg).encode())
+        self.w.finish()
+        self.f.commit()
+
+
+_FOXGLOVE_LOG = {
+    "title": "foxglove.Log", "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
+                                                        "nsec": {"type": "integer"}}},
+        "level": {"type": "integer", "description": "1 debug, 2 info, 3 warning, 4 error"},
+        "message": {"type": "string"}, "name": {"type": "string"},
+        "file": {"type": "string"}, "line": {"type": "integer"},
+    },
+}
+
+
+def result_dict(result: DetectionResult, inputs: dict[str, Path]) -> dict[str, Any]:
+    """The JSON report of one log."""
+    rep = result.log
+    return {
+        "iacli_version": __version__,
+        "log": result.path,
+        "format": rep.format,
+        "collision": result.collision,
+        "events": [e.as_dict() for e in result.events],
+        "samples": {"read": rep.samples, "processed": result.samples,
+                    "skipped": {**rep.skipped}, "skipped_at": rep.skipped_at,
+                    "truncated": rep.truncated, "lost": rep.lost},
+        "gaps": [vars(g) for g in rep.gaps],
+        "interruptions": [{"t_before": a, "t_after": b} for a, b in result.interruptions],
+        "duration_s": result.duration_s,
+        "method": result.method,
+        "signal": {"unit": result.unit, "joints": list(result.joints)},
+        "acceleration_source": result.acceleration_source,
+        "filter": result.filter,
+        "topics": rep.topics,
+        "time_source": rep.time_source,
+        "envelope_width": {"mean": dict(zip(result.joints, result.width_mean, strict=False)),
+                           "min": dict(zip(result.joints, result.width_min, strict=False))},
+        "differentiated_acceleration_noise": (
+            None if result.accel_noise is None
+            else dict(zip(result.joints, result.accel_noise, strict=True))),
+        "warnings": [*rep.warnings, *result.warnings],
+        "elapsed_s": result.elapsed_s,
+        "inputs": {name: {"path": str(p), "sha256": sha256_path(p)} for name, p in inputs.items()},
+    }
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    with atomic_open(path) as fh:
+        json.dump(data, fh, indent=2, default=_json_default)
+        fh.write("\n")
+
+
+def _json_default(o: object) -> object:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def event_figure(path: Path, buf: PlotBuffer, result: DetectionResult, k: int) -> None:
+    """One joint: filtered signal against its filtered thresholds, events shaded (the
+    paper's Fig. 10 idea)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = buf.series()
+    n = buf.n
+    t = s[:, 0]
+    mn, mx = s[:, 1:1 + 3 * n], s[:, 1 + 3 * n:]
+    fig, ax = plt.subplots(figsize=(9.0, 2.8))
+    ax.fill_between(t, mn[:, n + k], mx[:, 2 * n + k], color="tab:blue", alpha=0.25, lw=0,
+                    label="filtered envelope")
+    ax.plot(t, mn[:, n + k], color="tab:blue", lw=0.6)
+    ax.plot(t, mx[:, 2 * n + k], color="tab:blue", lw=0.6)
+    ax.fill_between(t, mn[:, k], mx[:, k], color="k", alpha=0.8, lw=0.6,
+                    label="filtered signal")
+    for e in result.events:
+        if result.joints[k] in e.peaks:
+            ax.axvspan(e.t_start, max(e.t_end, e.t_start + 1e-3), color="tab:red", alpha=0.3)
+    ax.set_title(result.joints[k], fontsize=9)
+    ax.set_xlabel("time [s]", fontsize=8)
+    ax.set_ylabel(result.unit_label, fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None:
+    unit = "A" if data["signal"]["unit"] == "current" else "N·m"
+    lines = [f"# iacli detect: `{data['log']}`", ""]
+    ev = data["events"]
+    lines.append(f"**{'COLLISION' if ev else 'no collision'}**: {len(ev)} event(s) in "
+                 f"{data['duration_s']:.3f} s, {data['samples']['processed']} samples "
+                 f"(method `{data['method']}`, acceleration from "
+                 f"`{data['acceleration_source']}`, filter `{data['filter'].get('kind')}`).")
+    lines.append("")
+    if ev:
+        lines += ["| # | start [s] | end [s] | joints | peak excess | of width |",
+                  "|---|---|---|---|---|---|"]
+        for i, e in enumerate(ev, 1):
+            lines.append(f"| {i} | {e['t_start']:.3f} | {e['t_end']:.3f} | "
+                         f"{', '.join(e['joints'])} | {e['peak_excess']:.4g} {unit} | "
+                         f"{100 * e['peak_relative']:.1f} % |")
+        lines.append("")
+    s = data["samples"]
+    lines += ["## Input", "",
+              f"- samples read {s['read']}, processed {s['processed']}; skipped: "
+              + (", ".join(f"{k} {v}" for k, v in s["skipped"].items()) or "none"),
+              f"- truncated: {'yes, ' + str(s['lost']) + ' lost' if s['truncated'] else 'no'}",
+              f"- gaps: {len(data['gaps'])}, interruptions (filter restarted): "
+              f"{len(data['interruptions'])}",
+              f"- topics: {data['topics'] or '-'}; time source: {data['time_source']}"]
+    for w in data["warnings"]:
+        lines.append(f"- warning: {w}")
+    lines += ["", "## Envelope width (filtered, mean / min)", "", "| joint | mean | min |",
+              "|---|---|---|"]
+    for j, w in data["envelope_width"]["mean"].items():
+        lines.append(f"| {j} | {w:.4g} {unit} | {data['envelope_width']['min'][j]:.4g} {unit} |")
+    lines += ["", "## Signal against thresholds", ""]
+    lines += [f"![{f}]({f})" for f in figures]
+    lines += ["", "## Inputs", ""]
+    for name, info in data["inputs"].items():
+        lines.append(f"- {name}: `{info['path']}` sha256 `{info['sha256']}`")
+    with atomic_open(path) as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def run_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None,
+                   progress: Any = None) -> tuple[DetectionResult, dict[str, Any]]:
+    """Open ``log_path``, run the :class:`~iacli.detection.detector.Detector` ``det`` and
+    (with ``out``) write report.json, envelope.csv, report.md + PNGs and report.mcap there.
+    Returns the result and its JSON report."""
+    from iacli.detection.detector import log_spec
+    from iacli.logs import open_log
+
+    cfg = det.cfg
+    reader = open_log(log_path, log_spec(cfg))
+    sinks: list[Any] = []
+    csv = mc = None
+    buf = PlotBuffer(cfg.n)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        csv = EnvelopeCsv(out / "envelope.csv", cfg.joints, det.unit)
+        mc = McapReport(out / "report.mcap", cfg.joints, det.unit)
+        sinks = [csv, mc, buf]
+    try:
+        result = det.run(reader, tuple(sinks), progress)
+    except BaseException:
+        for f in (csv, mc):
+            if f is not None:
+                f.f.abort()
+        raise
+    inputs = {"config": config_path, "urdf": cfg.robot.urdf, "log": log_path}
+    data = result_dict(result, inputs)
+    if out is not None:
+        assert csv is not None and mc is not None
+        csv.close()
+        mc.close(result)
+        figures = []
+        for k, joint in enumerate(cfg.joints):
+            name = f"{joint}.png"
+            event_figure(out / name, buf, result, k)
+            figures.append(name)
+        write_json(out / "report.json", data)
+        write_markdown(out / "report.md", data, figures)
+    return result, data
+
+
+def events_table(data: dict[str, Any]) -> str:
+    """Human-readable summary of one log's report (stdout of ``iacli detect``)."""
+    unit = "A" if data["signal"]["unit"] == "current" else "N·m"
+    ev = data["events"]
+    s = data["samples"]
+    head = (f"{data['log']}: {'COLLISION' if ev else 'no collision'}, {len(ev)} event(s); "
+            f"{s['processed']} samples in {data['duration_s']:.3f} s ({data['method']}, "
+            f"acceleration from {data['acceleration_source']})")
+    lines = [head]
+    skipped = sum(s["skipped"].values())
+    if skipped or s["truncated"] or data["gaps"]:
+        lines.append(f"  skipped {skipped} ({', '.join(f'{k}: {v}' for k, v in s['skipped'].items()) or '-'}), "
+                     f"gaps {len(data['gaps'])}, truncated {'yes' if s['truncated'] else 'no'}")
+    if ev:
+        lines.append(f"  {'#':>3} {'start [s]':>10} {'end [s]':>10}  {'peak':>10} "
+                     f"{'of width':>8}  joints")
+        for i, e in enumerate(ev, 1):
+            lines.append(f"  {i:>3} {e['t_start']:>10.3f} {e['t_end']:>10.3f}  "
+                         f"{e['peak_excess']:>8.4g} {unit:<3}{100 * e['peak_relative']:>6.1f} %  "
+                         f"{', '.join(e['joints'])}")
+    return "\n".join(lines)

@@ -46,6 +46,7 @@ from iacli.dynamics import regressor as rg
 from iacli.dynamics import terms
 from iacli.dynamics.interval import gamma, widen
 from iacli.dynamics.model import BodyBox, JointBox, RobotModel
+from iacli.dynamics.spatial import sym_from6
 
 FloatArray = NDArray[np.float64]
 
@@ -356,6 +357,66 @@ class _Channels:
     rest: FloatArray          # (n, T) torque of the certain bodies
     ys: list[FloatArray]      # per uncertain body: (n, 10, T) link-frame regressor
     abs_rest: FloatArray      # (n, T) magnitude bound of the certain-body terms
+    ys_abs: list[FloatArray] | None = None   # magnitude bounds of the terms of ys
+
+
+def _mass_channels(model: RobotModel, poses: tuple[list[FloatArray], list[FloatArray]],
+                   qdd_joints: list[int], rest_pi: FloatArray,
+                   bodies: tuple[BodyBox, ...]) -> list[_Channels]:
+    """Per qdd joint ``j``, the channels of ``dtau / dqdd_j = M(q) e_j`` (no velocity, no
+    gravity): ``M_ij = sum_k s_i^T I_k s_j`` over the bodies ``k`` below both joints, with
+    the joint axes ``s`` moved into each body's frame (:func:`rg.axes_in_frame`). Same
+    result as a forward/backward pass with a unit acceleration, at a fraction of the cost.
+    The magnitude bounds of the uncertain bodies' terms are folded into ``abs_rest``
+    (``ys_abs`` is empty).
+    """
+    chain = model.chain
+    n = model.n
+    rots, poss = poses
+    t = rots[0].shape[-1]
+    col = {j: c for c, j in enumerate(qdd_joints)}
+    kq = len(qdd_joints)
+    rest = np.zeros((kq, n, t))
+    rest_abs = np.zeros((kq, n, t))
+    ys = [np.zeros((kq, n, 10, t)) for _ in bodies]
+    abs_pi = np.abs(rest_pi)
+    for k in range(n):
+        unc = [bi for bi, b in enumerate(bodies) if b.joint == k]
+        certain = bool(np.any(rest_pi[k] != 0))
+        if not certain and not unc:
+            continue
+        idx, w, v = rg.axes_in_frame(chain, rots, poss, k)
+        sel = [(a, col[i]) for a, i in enumerate(idx) if i in col]
+        if not sel:
+            continue
+        if certain:
+            pk, ak = rest_pi[k], abs_pi[k]
+            io, h = sym_from6(pk[4:10]), pk[1:4, None, None]
+            # spatial force I_k s for every axis: moment I_o w + h x v, force m v - h x w
+            mom = np.einsum("rc,act->art", io, w) + rg.cross(h, v.transpose(1, 0, 2)
+                                                             ).transpose(1, 0, 2)
+            frc = pk[0] * v - rg.cross(h, w.transpose(1, 0, 2)).transpose(1, 0, 2)
+            val = np.einsum("irt,jrt->ijt", w, mom) + np.einsum("irt,jrt->ijt", v, frc)
+            wa, va = np.abs(w), np.abs(v)
+            ioa, ha = sym_from6(ak[4:10]), ak[1:4, None, None]
+            mom_a = np.einsum("rc,act->art", ioa, wa) + rg._cross_abs(
+                ha, va.transpose(1, 0, 2)).transpose(1, 0, 2)
+            frc_a = ak[0] * va + rg._cross_abs(ha, wa.transpose(1, 0, 2)).transpose(1, 0, 2)
+            mag = np.einsum("irt,jrt->ijt", wa, mom_a) + np.einsum("irt,jrt->ijt", va, frc_a)
+            for aj, cj in sel:
+                rest[cj, idx] += val[:, aj]
+                rest_abs[cj, idx] += mag[:, aj]
+        for bi in unc:
+            body = bodies[bi]
+            prod = rg.inertia_products(w, v)
+            prod_abs = rg.inertia_products(w, v, absolute=True)
+            yl = np.einsum("ijqt,qp->ijpt", prod, body.tmat)
+            weight = np.abs(body.tmat) @ pi_absmax(body)
+            mag = np.einsum("ijqt,q->ijt", prod_abs, weight)
+            for aj, cj in sel:
+                ys[bi][cj, idx] = yl[:, aj]
+                rest_abs[cj, idx] += mag[:, aj]
+    return [_Channels(rest[c], [y[c] for y in ys], rest_abs[c], []) for c in range(kq)]
 
 
 def _channels(model: RobotModel, kin: rg.Kinematics, rest_pi: FloatArray,
@@ -425,12 +486,7 @@ def exact_bounds(
     kin = rg.forward(chain, q, qd, qc, poses=poses)
     center = _channels(model, kin, rest_pi, bodies)
     qdd_joints = [j for j in range(n) if np.any(qr[j] > 0)]
-    derivs: list[_Channels] = []
-    for j in qdd_joints:
-        e = np.zeros((n, t))
-        e[j] = 1.0
-        kj = rg.forward(chain, q, None, e, gravity=False, poses=poses)
-        derivs.append(_channels(model, kj, rest_pi, bodies))
+    derivs = _mass_channels(model, poses, qdd_joints, rest_pi, bodies)
     absmax = [pi_absmax(b) for b in bodies]
 
     # magnitude of everything summed (rounding-error scale), a bound for every vertex
@@ -439,8 +495,9 @@ def exact_bounds(
     for k, dj in zip(qdd_joints, derivs, strict=False):
         rk = qr[k]
         scale += rk * dj.abs_rest
-        for bi in range(nb):
-            ys_abs[bi] = ys_abs[bi] + rk * np.abs(dj.ys[bi])
+        if dj.ys_abs is None:      # else: already folded into abs_rest
+            for bi in range(nb):
+                ys_abs[bi] = ys_abs[bi] + rk * np.abs(dj.ys[bi])
     for bi in range(nb):
         scale += np.einsum("ipt,p->it", ys_abs[bi], absmax[bi])
     qdd_absmax = np.maximum(np.abs(qdd_lo), np.abs(qdd_hi))

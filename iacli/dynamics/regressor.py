@@ -321,3 +321,68 @@ def ancestor_rows(chain: Chain, kin: Kinematics, j: int, a: FloatArray) -> Float
             rot = np.stack([rot_apply(ri, rot[:, c][:, None])[:, 0] for c in range(3)], 1)
         i = chain.parent[i]
     return out
+
+
+def axes_in_frame(chain: Chain, rots: list[FloatArray], poss: list[FloatArray], k: int
+                  ) -> tuple[list[int], FloatArray, FloatArray]:
+    """Motion axes of joint ``k`` and its ancestors expressed in frame ``k``.
+
+    Returns the ancestor indices (``k`` first) and their spatial axes: angular (a, 3, T)
+    and linear (a, 3, T) parts at the origin of frame ``k`` (``rots``/``poss``: joint
+    poses from :func:`joint_poses`).
+    """
+    t = rots[k].shape[-1]
+    idx: list[int] = []
+    ws: list[FloatArray] = []
+    vs: list[FloatArray] = []
+    rot: FloatArray | None = None   # orientation of frame k in frame i
+    pos = np.zeros((3, t))          # origin of frame k in frame i
+    i = k
+    while i >= 0:
+        u = chain.axis[i]
+        ub = np.broadcast_to(u[:, None], (3, t))
+        if rot is None:
+            w, lin = (np.zeros((3, t)), ub) if chain.prismatic[i] else (ub, np.zeros((3, t)))
+        else:
+            rtu = np.tensordot(u, rot, axes=(0, 0))
+            if chain.prismatic[i]:
+                w, lin = np.zeros((3, t)), rtu
+            else:
+                w, lin = rtu, rot_t(rot, cross(ub, pos))
+        idx.append(i)
+        ws.append(np.asarray(w))
+        vs.append(np.asarray(lin))
+        ri, xi = rots[i], poss[i]
+        if rot is None:
+            rot = np.array(np.broadcast_to(ri, (3, 3, t)))
+            pos = np.array(np.broadcast_to(xi, (3, t)))
+        else:
+            pos = xi + rot_apply(ri, pos[:, None])[:, 0]
+            rot = np.stack([rot_apply(ri, rot[:, c][:, None])[:, 0] for c in range(3)], 1)
+        i = chain.parent[i]
+    return idx, np.stack(ws), np.stack(vs)
+
+
+def inertia_products(w: FloatArray, v: FloatArray, absolute: bool = False) -> FloatArray:
+    """Coefficients (a, a, 10, T) of ``s_i^T I(pi) s_j`` in the standard parameters
+    ``pi = [m, h, I_o]`` (joint frame) for spatial axes ``s_i = (w_i, v_i)`` (a, 3, T):
+    ``m v_i.v_j + h.(v_j x w_i + v_i x w_j) + sum I_ab w_ia w_jb``.
+
+    ``absolute``: from ``|w|``, ``|v|`` with every sign ``+``: a bound on the magnitude of
+    the terms summed in each coefficient (rounding-error scale).
+    """
+    if absolute:
+        w, v = np.abs(w), np.abs(v)
+    sg = 1.0 if absolute else -1.0
+    a, _, t = w.shape
+    out = np.empty((a, a, 10, t))
+    out[:, :, 0] = np.einsum("ikt,jkt->ijt", v, v)
+    wi, wj = w[:, None], w[None, :]
+    vi, vj = v[:, None], v[None, :]
+    for c, (p, q) in enumerate(((1, 2), (2, 0), (0, 1))):
+        out[:, :, 1 + c] = (vj[:, :, p] * wi[:, :, q] + sg * vj[:, :, q] * wi[:, :, p]
+                            + vi[:, :, p] * wj[:, :, q] + sg * vi[:, :, q] * wj[:, :, p])
+    for c, (p, q) in enumerate(((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))):
+        prod = wi[:, :, p] * wj[:, :, q]
+        out[:, :, 4 + c] = prod if p == q else prod + wi[:, :, q] * wj[:, :, p]
+    return out

@@ -263,7 +263,7 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False,
         gmin_neg, cmin = box_max_quadratic(-ym, -yh, -q, lo, hi)
     else:
         plan = _plan_of(body)
-        coef = plan.weights @ y
+        coef = plan.weights @ np.ascontiguousarray(y)
         gmax = plan_max(plan, coef) if side != "lower" else nan
         gmin_neg = plan_max(plan, -coef) if side != "upper" else nan
     gmin = -gmin_neg
@@ -604,8 +604,10 @@ def _interval_qdd(
         return val
 
     # the vertex of dominant signs gives an attained value A: A <= exact <= A + spread
-    att_up = extreme(*at_vertex(fixed), upper=True)
-    att_lo = extreme(*at_vertex([-f for f in fixed]), upper=False)
+    vert_up = at_vertex(fixed)
+    vert_lo = at_vertex([-f for f in fixed])
+    att_up = extreme(*vert_up, upper=True)
+    att_lo = extreme(*vert_lo, upper=False)
     best_up, best_lo = att_up + spread, att_lo - spread
     v_up = np.zeros((n, t), dtype=np.int64)
     v_lo = np.zeros((n, t), dtype=np.int64)
@@ -618,7 +620,7 @@ def _interval_qdd(
     rows = np.flatnonzero((spread > tol * width_lb).ravel())
     if rows.size:
         # per row, keep the smallest gaps (dominant sign) while their sum stays within
-        # tol * width; enumerate both signs of the other ambiguous coordinates
+        # tol * width; try the other sign of the remaining ambiguous coordinates
         c = np.stack([cj.ravel()[rows] for cj in contrib])          # (k, R)
         order = np.argsort(c, axis=0)
         csum = np.cumsum(np.take_along_axis(c, order, axis=0), axis=0)
@@ -627,83 +629,67 @@ def _interval_qdd(
         np.put_along_axis(keep, order, keep_sorted, axis=0)
         enum = (c > 0) & ~keep
         kept_sum = np.where(keep, c, 0.0).sum(axis=0)
-        sub_fixed = [np.where(enum[k], 0.0, f.ravel()[rows]) for k, f in enumerate(fixed)]
-        for is_up, best, codes, att in ((True, best_up, v_up, att_up),
-                                        (False, best_lo, v_lo, att_lo)):
-            val, code = _enumerate_rows(model, center, derivs, qdd_joints, qc, qr,
-                                        sub_fixed, rows, is_up,
-                                        known=(att.ravel()[rows], codes.ravel()[rows]))
-            best.ravel()[rows] = val + (kept_sum if is_up else -kept_sum)
+        for is_up, best, codes, att, vert in ((True, best_up, v_up, att_up, vert_up),
+                                              (False, best_lo, v_lo, att_lo, vert_lo)):
+            orient = 1.0 if is_up else -1.0
+            steps = [-2.0 * orient * f.ravel()[rows] * qr[j].ravel()[rows % t]
+                     for f, j in zip(fixed, qdd_joints, strict=True)]
+            val, code = _flip_search(model, vert, derivs, qdd_joints, rows, enum, steps,
+                                     att.ravel()[rows], codes.ravel()[rows], is_up)
+            best.ravel()[rows] = val + orient * kept_sum
             codes.ravel()[rows] = code
         exact_rows.ravel()[rows] = kept_sum == 0
     return best_lo, best_up, v_lo, v_up, exact_rows
 
 
-def _enumerate_rows(
-    model: RobotModel, center: _Channels, derivs: list[_Channels], qdd_joints: list[int],
-    qc: FloatArray, qr: FloatArray, fixed: list[FloatArray], rows: NDArray[np.int64],
-    upper: bool, known: tuple[FloatArray, NDArray[np.int64]] | None = None,
+def _flip_search(
+    model: RobotModel, vert: tuple[FloatArray, list[FloatArray], FloatArray],
+    derivs: list[_Channels], qdd_joints: list[int], rows: NDArray[np.int64],
+    enum: NDArray[np.bool_], steps: list[FloatArray], known: FloatArray,
+    known_code: NDArray[np.int64], upper: bool,
 ) -> tuple[FloatArray, NDArray[np.int64]]:
-    """Exact extreme for the flattened (joint, sample) ``rows``: the coordinates whose sign
-    is fixed (``fixed[k]`` = +-1, upper-bound orientation) are set, the ambiguous ones
-    (0) enumerated (``2^a`` vertices for a row with ``a`` of them). ``known``: (value,
-    vertex code) per row of one vertex already evaluated (it is not evaluated again).
-    Returns the extreme and the vertex code (bit k: qdd joint k at its upper end)."""
+    """Exact extreme over the ``2^a`` sign choices of the coordinates ``enum`` (k, R) of
+    the flattened (joint, sample) ``rows``, starting from a vertex already evaluated
+    (``vert``: its channels, ``known`` its value, ``known_code`` its vertex code): flipping
+    coordinate ``k`` moves qdd_k by ``steps[k]`` (R,). Returns the extreme and its code
+    (bit k: qdd joint k at its upper end)."""
     bodies = model.uncertain_bodies
     jb = model.joint_box
-    _n, t = center.rest.shape
-    kq = len(qdd_joints)
+    rest_v, ys_v, diag_v = vert
+    t = rest_v.shape[1]
     joint_of = rows // t
     sample_of = rows % t
-
-    def take(a: FloatArray) -> FloatArray:  # (n, T) -> rows
-        return np.asarray(a.ravel()[rows])
-
-    def take_y(y: FloatArray) -> FloatArray:  # (n, 10, T) -> (10, rows)
-        return np.asarray(y[joint_of, :, sample_of].T)
-
-    amb = np.stack([f == 0 for f in fixed]) if kq else np.zeros((0, rows.size), bool)
-    rank = np.cumsum(amb, axis=0) - 1
-    n_amb = amb.sum(axis=0)
-    orient = 1.0 if upper else -1.0
-    rest_c = take(center.rest)
-    ys_c = [take_y(y) for y in center.ys]
-    d_rest = [take(d.rest) for d in derivs]
-    d_ys = [[take_y(y) for y in d.ys] for d in derivs]
-    r = [qr[j][sample_of] for j in qdd_joints]
-    own = np.full(rows.size, -1)
-    for k, j in enumerate(qdd_joints):
-        own[joint_of == j] = k
-    qc_own = qc[joint_of, sample_of]
+    n_enum = enum.sum(axis=0)
+    rank = np.cumsum(enum, axis=0) - 1
+    use = [k for k in range(enum.shape[0]) if enum[k].any()]
+    base_rest = rest_v.ravel()[rows]
+    base_ys = [np.ascontiguousarray(y[joint_of, :, sample_of].T) for y in ys_v]  # (10, R)
+    base_diag = diag_v[joint_of, sample_of]
+    d_rest = {k: derivs[k].rest.ravel()[rows] for k in use}
+    d_ys = {k: [np.ascontiguousarray(y[joint_of, :, sample_of].T) for y in derivs[k].ys]
+            for k in use}
+    own = {k: joint_of == qdd_joints[k] for k in use}
     rot_lo, rot_hi = jb.rotor[joint_of, 0], jb.rotor[joint_of, 1]
-    best = np.full(rows.size, -np.inf if upper else np.inf)
-    best_code = np.zeros(rows.size, dtype=np.int64)
-    skip = np.full(rows.size, -1)
-    if known is not None:
-        best, best_code = known[0].copy(), known[1].copy()
-        # the combo number of the known vertex (bit rank[k] <-> ambiguous coordinate k)
-        skip = np.zeros(rows.size, dtype=np.int64)
-        for k in range(kq):
-            at_hi = (best_code >> k) & 1
-            skip |= np.where(amb[k], at_hi << np.maximum(rank[k], 0), 0)
+    best, best_code = known.copy(), known_code.copy()
     side = "upper" if upper else "lower"
-    for combo in range(2 ** int(n_amb.max(initial=0))):
-        sel = np.flatnonzero(((combo >> n_amb) == 0) & (skip != combo))
+    for combo in range(1, 2 ** int(n_enum.max(initial=0))):
+        sel = np.flatnonzero((combo >> n_enum) == 0)
         if sel.size == 0:
             continue
-        rest = rest_c[sel].copy()
-        ys = [y[:, sel].copy() for y in ys_c]
-        diag = qc_own[sel].copy()
-        code = np.zeros(sel.size, dtype=np.int64)
-        for k in range(kq):
-            bit = ((combo >> np.maximum(rank[k, sel], 0)) & 1) * 2.0 - 1.0
-            s_k = np.where(amb[k, sel], bit, orient * fixed[k][sel])
-            step = s_k * r[k][sel]
-            rest += step * d_rest[k][sel]
+        rest = base_rest[sel].copy()
+        ys = [y[:, sel].copy() for y in base_ys]
+        diag = base_diag[sel].copy()
+        code = known_code[sel].copy()
+        for k in use:
+            flip = enum[k, sel] & (((combo >> np.maximum(rank[k, sel], 0)) & 1) == 1)
+            if not flip.any():
+                continue
+            st = np.where(flip, steps[k][sel], 0.0)
+            rest += st * d_rest[k][sel]
             for bi in range(len(bodies)):
-                ys[bi] += step * d_ys[k][bi][:, sel]
-            diag += np.where(own[sel] == k, step, 0.0)
-            code |= (s_k > 0).astype(np.int64) << k
+                ys[bi] += st * d_ys[k][bi][:, sel]
+            diag += np.where(own[k][sel], st, 0.0)
+            code ^= flip.astype(np.int64) << k
         a, b = rot_lo[sel] * diag, rot_hi[sel] * diag
         val = rest + (np.maximum(a, b) if upper else np.minimum(a, b))
         for bi, body in enumerate(bodies):

@@ -41,3 +41,8 @@ uncertainty:
       mass: {scale: [1.0, 2.0]}                                  # 1.5-3.0 kg
       com: {x: [-0.042, 0.042], y: [-0.042, 0.042], z: [-0.042, 0.042]}   # m
       inertia: {scale: [1.0, 2.0]}
+
+detection:
+  signal: current                              # the LWA-4P logs motor currents (A)
+  filter: {type: lowpass, order: 1, cutoff_hz: 10}
+  merge_gap: 0.05                              # s

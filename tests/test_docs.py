@@ -41,7 +41,9 @@ def test_every_config_key_is_documented() -> None:
             "torque_per_amp", "rotor_inertia", "viscous", "coulomb", "coulomb_extra",
             "zero_velocity_band", "links", "payload", "mass", "com", "inertia", "scale",
             "link", "name", "type", "q0", "qf", "duration", "waypoints", "durations",
-            "samples", "dt", "velocity", "acceleration", *config.INERTIA_KEYS]
+            "samples", "dt", "velocity", "acceleration", *config.INERTIA_KEYS,
+            "signal", "filter", "topics", "time_source", "merge_gap", "gap_factor", "max_step",
+            "order", "cutoff_hz", "window_s", "joint_states", "controller"]
     spans = " ".join(re.findall(r"`([^`]+)`", doc))
     missing = [k for k in keys if not re.search(rf"(?<![\w]){k}(?![\w])", spans)]
     assert not missing, missing

@@ -2,38 +2,50 @@
 
 :func:`simulate` draws a *true* robot inside the configuration's parameter box, lets a
 realistic joint controller track a smooth random motion at the log's sampling period and
-records what a real set-up would log: quantised positions, noisy velocities, the effort
-(motor current or torque) commanded during each period with measurement noise, and the
-desired values. External torques of known start and end (:class:`Collision`, paper
-Fig. 8/9) act on the joints; the detector sees them only through the controller's
-reaction in the effort.
+records what a real set-up logs: quantised positions, noisy velocities, the effort (motor
+current or torque) commanded during each period with measurement noise, and the desired
+values. External joint torques of known start and end (:class:`Collision`, paper
+Fig. 8/9) act on the robot; the detector sees them only through the controller's reaction
+in the effort.
 
 Physics
     True rigid-body model: a copy of the configured pinocchio model with the drawn
-    inertias (rotor inertia as ``armature``). Friction per eq. (21) with the true
-    ``F_c1``, ``F_c2`` and viscous ``F_v``, the sign smoothed (a C^1 cubic) only for
-    ``|qd| < w`` where ``w`` lies inside the zero-velocity band minus the velocity noise,
-    so the exact sign holds wherever the detector's model uses it. A smooth disturbance
-    (sum of sinusoids) inside a fraction of ``[d]``. Integrated with RK4 substeps and a
-    zero-order hold of the command.
-Controller (at the log period ``dt``)
-    Computed torque with the *nominal* model (pinocchio RNEA at the measured state),
-    nominal friction feed-forward on the desired velocity, PD on position and velocity
-    error, and a generalised-momentum disturbance observer (De Luca's residual) whose
-    estimate is subtracted from the command. The command is saturated at the
-    configured current (or torque) limits.
+    inertias, rotor inertia as ``armature``. Friction per eq. (21) with the true ``F_v``,
+    ``F_c1`` and a constant ``F_c2``; the Coulomb sign is smoothed (a C^1 cubic) only for
+    ``|qd| < w``, ``w`` inside the zero-velocity band minus the velocity noise bound, so the
+    exact sign holds wherever the detector's model uses it. A smooth true disturbance (sum
+    of sinusoids, 0.1-2 Hz) inside a fraction of ``[d]``. Zero-order hold of the command;
+    explicit midpoint (or RK4) substeps of pinocchio's ABA.
+Controller (one update per log period)
+    Computed torque with the *nominal* model (RNEA at the measured state), nominal friction
+    feed-forward on the desired velocity, PD on the position and velocity errors, and a
+    generalised-momentum disturbance observer (De Luca's residual ``r``) subtracted from the
+    command. Current = torque / nominal ``torque_per_amp``, saturated at the limits.
 Measurement
-    Bounded, deterministic-bound noise (never Gaussian, so the detector's guarantee can
-    hold at every sample): position quantisation, uniform velocity and effort noise.
+    Bounded noise with deterministic bounds (never Gaussian, so the detector's guarantee
+    can hold at every sample): position rounded to the encoder resolution, uniform velocity
+    and effort noise. The logged effort at sample ``k`` is the command held during
+    ``[t_k, t_k+1)`` plus the effort noise.
 
-The model's assumptions are verified on the realised data (``truth["checks"]``): the
-acceleration error ``qdd_true(t_k+) - qdd_desired(t_k)``, the torque residual that
-``[d]`` must explain, and a per-sample certificate that the logged effort lies inside
-the box (a witness: the true rigid-body parameters, the acceleration clipped into
-``qdd_d + [delta_qdd]``, friction and disturbance inside their intervals).
+Self-checks (``truth["checks"]``, free-motion samples)
+    * ``accel_error_*``: ``|qdd_true(t_k+) - qdd_d(t_k)|`` against ``acceleration_error``.
+      With a nominal-model controller this cannot hold near a velocity reversal or a start
+      from rest: the Coulomb mismatch (±30 % of ``F_c1`` in configs/lwa4p_detect.yaml)
+      flips sign with the velocity faster than a 2 ms feedback loop can follow: the error reaches
+      ~1-2 rad/s^2 for a few tens of ms. The flagged check therefore covers the *settled*
+      samples (no joint inside its zero-velocity band within ``reversal_window``).
+    * ``certificate``: the logged effort lies in the box for every free sample, with an
+      explicit witness: the true rigid-body parameters, the true acceleration clipped into
+      ``qdd_d + [delta_qdd]``, and ``F_c1``, ``F_c2``, ``d`` anywhere in their intervals
+      (the band makes the sign interval). This covers the reversals: the effort there is
+      the controller's nominal-friction command, which some robot of the box explains.
+      A sufficient condition for containment in the exact envelope.
+    * ``residual``: logged effort minus the true model at the measured state, the true
+      acceleration and the true friction, i.e. what ``[d]`` must explain (disturbance,
+      effort noise, effects of the position and velocity noise).
 
-Arrays in the public API use the configured joint order (``cfg.joints``); units are rad,
-rad/s, rad/s^2 (m, m/s, m/s^2 for prismatic joints), N·m (N) and A.
+Arrays in the public API use the configured joint order (``cfg.joints``). Units: rad,
+rad/s, rad/s^2 (m, m/s, m/s^2 prismatic), N·m (N), A, s.
 """
 
 from __future__ import annotations
@@ -41,15 +53,15 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from iacli.config import INERTIA_KEYS, Config
-from iacli.dynamics.model import BodyBox, JointBox, RobotModel, build_model
+from iacli.config import INERTIA_KEYS, Config, Interval
+from iacli.dynamics.model import JointBox, RobotModel, build_model
 from iacli.dynamics.spatial import barycentric_to_pi, sym_from6
 from iacli.errors import IacliError
 from iacli.logs.base import LogChunk
@@ -60,6 +72,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 Unit = Literal["torque", "current"]
 ParamsMode = Literal["random", "vertex", "nominal"]
 
@@ -68,6 +81,7 @@ __all__ = [
     "Collision",
     "ControllerSettings",
     "EnvelopeCheck",
+    "Motion",
     "MotionSettings",
     "NoiseSettings",
     "SimResult",
@@ -81,8 +95,8 @@ __all__ = [
 
 
 class SimulationError(IacliError):
-    """Simulator settings that cannot satisfy the detector's model, or a failed self-check
-    (only with ``strict=True``)."""
+    """Simulator settings that cannot satisfy the detector's model, bad inputs, or a failed
+    self-check (the latter only with ``strict=True``)."""
 
 
 # --------------------------------------------------------------------------- settings
@@ -94,9 +108,9 @@ class Collision:
 
     ``kind``: ``"hit"`` (a half-sine pulse over ``[t_start, t_end]``) or ``"push"``
     (raised-cosine ramp up over ``ramp`` x span, hold, ramp down over ``ramp`` x span).
-    ``torque`` (n,): the peak external torque per joint, configured order, N·m (N), with
-    the sign of pinocchio's joint torque (it adds to the motor torque). Times in s of the
-    log's clock; the torque is exactly 0 outside ``[t_start, t_end]``.
+    ``torque`` (n,): peak external torque per joint, configured order, N·m (N), acting like
+    the motor torque (``M qdd + ... = tau_motor + tau_ext``). Times (s) on the log's clock;
+    the torque is exactly 0 outside ``[t_start, t_end]``.
     """
 
     kind: Literal["hit", "push"]
@@ -106,30 +120,29 @@ class Collision:
     ramp: float = 0.25
 
     def shape(self, t: FloatArray) -> FloatArray:
-        """Profile in [0, 1] at times ``t`` (any shape), 0 outside the span."""
-        span = self.t_end - self.t_start
-        x = (np.asarray(t, dtype=np.float64) - self.t_start) / span
+        """Profile in [0, 1] at times ``t`` (s, any shape); 0 outside the span."""
+        x = (np.asarray(t, dtype=np.float64) - self.t_start) / (self.t_end - self.t_start)
         inside = (x >= 0.0) & (x <= 1.0)
         if self.kind == "hit":
             out = np.sin(np.pi * np.clip(x, 0.0, 1.0))
         else:
-            r = self.ramp
-            up = 0.5 - 0.5 * np.cos(np.pi * np.clip(x / r, 0.0, 1.0))
-            down = 0.5 - 0.5 * np.cos(np.pi * np.clip((1.0 - x) / r, 0.0, 1.0))
+            up = 0.5 - 0.5 * np.cos(np.pi * np.clip(x / self.ramp, 0.0, 1.0))
+            down = 0.5 - 0.5 * np.cos(np.pi * np.clip((1.0 - x) / self.ramp, 0.0, 1.0))
             out = np.minimum(up, down)
         return np.asarray(np.where(inside, out, 0.0))
 
 
 @dataclass(frozen=True)
 class ControllerSettings:
-    """The joint controller, run once per log period.
+    """The joint controller (one update per log period) and the integrator.
 
-    ``omega`` (rad/s) and ``zeta``: PD gains ``Kp = omega^2``, ``Kd = 2 zeta omega`` on the
-    nominal computed-torque loop (acceleration units). ``observer_gain`` (1/s): bandwidth
-    ``K_O`` of the momentum disturbance observer (0 disables it: plain computed torque +
-    PD). ``friction_width`` (rad/s): smoothing of the nominal Coulomb feed-forward on the
-    desired velocity. ``substeps``: RK4 steps per period. ``preroll`` (s): time the
-    controller holds the start pose before the log starts (integrators settle).
+    ``omega`` (rad/s), ``zeta``: PD gains ``Kp = omega^2`` (1/s^2), ``Kd = 2 zeta omega``
+    (1/s) of the computed-torque loop. ``observer_gain`` (1/s): bandwidth ``K_O`` of the
+    momentum disturbance observer (0: plain computed torque + PD). ``friction_width``
+    (rad/s): smoothing of the nominal Coulomb feed-forward on the desired velocity.
+    ``substeps`` per period of the ``integrator`` (``"midpoint"``: explicit midpoint, 2 ABA
+    calls per substep; ``"rk4"``: 4). ``preroll`` (s): the controller holds the start pose
+    this long before the log starts, so the observer and the tracking error settle.
     """
 
     omega: float = 25.0
@@ -137,6 +150,7 @@ class ControllerSettings:
     observer_gain: float = 150.0
     friction_width: float = 0.005
     substeps: int = 8
+    integrator: Literal["midpoint", "rk4"] = "midpoint"
     preroll: float = 1.0
 
 
@@ -147,8 +161,8 @@ class NoiseSettings:
     ``position_resolution`` (rad or m): encoder step; the logged position is the true one
     rounded to it (error <= half a step). ``velocity`` (rad/s): bound of the uniform
     velocity noise. ``effort``: bound of the uniform noise on the logged effort, in the
-    log's unit (A or N·m). ``disturbance_fraction``: the true disturbance (a sum of
-    sinusoids, 0.1-2 Hz) stays inside this fraction of ``[d]`` around its midpoint.
+    log's unit (A or N·m). ``disturbance_fraction``: the true disturbance stays within
+    this fraction of ``[d]``'s half-width around its midpoint.
     """
 
     position_resolution: float = 2 * math.pi / 2**19
@@ -162,10 +176,12 @@ class MotionSettings:
     """The random desired motion: quintic segments through random waypoints.
 
     Waypoints lie in the middle ``span`` fraction of each joint's position range (URDF
-    limits; +-pi for continuous joints, +-0.5 m for unlimited prismatic joints); segments
-    last ``segment`` s; the peak joint speed is about ``speed`` (rad/s) and the joint
-    moves at most ``max_step`` (rad) per segment; the log starts with ``rest`` s and ends
-    with at least ``rest`` s at rest.
+    limits; ±pi for continuous joints, ±0.5 m for unlimited prismatic ones); segments last
+    ``segment`` s; a joint moves at most ``max_step`` (rad) per segment and its peak speed
+    stays near ``speed`` (rad/s) or below; the motion starts with ``rest`` s and ends with
+    at least ``rest`` s at rest; the box's envelope stays inside ``static_fraction`` x
+    the actuator limits at the waypoints (at rest) and inside ``limit_fraction`` x them
+    along the motion.
     """
 
     speed: float = 0.6
@@ -173,14 +189,16 @@ class MotionSettings:
     segment: tuple[float, float] = (1.5, 3.0)
     span: float = 0.7
     rest: float = 0.5
+    limit_fraction: float = 0.8
+    static_fraction: float = 0.6
 
 
 @dataclass(frozen=True)
 class BodyParams:
     """True barycentric parameters of one body of :attr:`RobotModel.bodies`.
 
-    ``mass`` kg; ``com`` (3,) absolute COM in the body frame (m); ``inertia`` (6,) about
-    the COM, :data:`~iacli.config.INERTIA_KEYS` order (kg·m^2).
+    ``mass`` kg; ``com`` (3,) absolute COM in the body's frame (m); ``inertia`` (6,) about
+    the COM in :data:`~iacli.config.INERTIA_KEYS` order (kg·m^2).
     """
 
     name: str
@@ -208,21 +226,21 @@ class TrueParams:
         for b in self.bodies:
             if b.name == name:
                 return b
-        raise SimulationError(f"true params: no body {name!r}")
+        raise SimulationError(f"true params: no body {name!r} "
+                              f"(bodies: {', '.join(b.name for b in self.bodies)})")
 
     def with_body(self, name: str, *, mass: float | None = None,
                   com: Sequence[float] | None = None,
                   inertia: Sequence[float] | None = None) -> TrueParams:
-        """A copy with some values of body ``name`` replaced (units as in
-        :class:`BodyParams`)."""
+        """A copy with values of body ``name`` replaced (units as in :class:`BodyParams`)."""
         old = self.body(name)
         new = replace(old, mass=old.mass if mass is None else float(mass),
-                      com=old.com if com is None else _xyz_tuple(com),
+                      com=old.com if com is None else _xyz(com),
                       inertia=old.inertia if inertia is None else tuple(map(float, inertia)))
         return replace(self, bodies=tuple(new if b.name == name else b for b in self.bodies))
 
 
-def _xyz_tuple(v: Sequence[float] | FloatArray) -> tuple[float, float, float]:
+def _xyz(v: Sequence[float] | FloatArray) -> tuple[float, float, float]:
     a = [float(x) for x in v]
     if len(a) != 3:
         raise SimulationError(f"expected 3 coordinates, got {len(a)}")
@@ -233,13 +251,13 @@ def _xyz_tuple(v: Sequence[float] | FloatArray) -> tuple[float, float, float]:
 class SimResult:
     """A simulated log and what produced it.
 
-    ``log``: the measured samples (``effort`` in ``unit``: A or N·m). ``truth``: a
-    JSON-able description (true parameters, controller, noise, collisions, self-checks).
-    ``q_true``, ``qd_true`` (T, n): the true state at the sample instants; ``qdd_true``
-    (T, n): the true acceleration just after each sample (t_k+); ``tau_ext`` (T, n): the
-    external torque at the samples (N·m); ``disturbance`` (T, n): the true ``d`` (N·m).
-    ``free`` (T,) bool: samples of free motion (no collision and not within the recovery
-    time after one) — the ones the self-checks cover.
+    ``log``: the measured samples (``effort`` in ``unit``, A or N·m). ``truth``: JSON-able
+    description (true parameters, controller, noise, motion, collisions, self-checks).
+    ``q_true``, ``qd_true`` (T, n): true state at the sample instants; ``qdd_true`` (T, n):
+    true acceleration just after each sample (t_k+); ``tau_ext`` (T, n): external torque at
+    the samples (N·m); ``disturbance`` (T, n): the true ``d`` (N·m). ``free`` (T,): samples
+    of free motion (outside every collision and its recovery time), the ones the
+    self-checks cover.
     """
 
     log: LogChunk
@@ -251,7 +269,7 @@ class SimResult:
     qdd_true: FloatArray
     tau_ext: FloatArray
     disturbance: FloatArray
-    free: NDArray[np.bool_]
+    free: BoolArray
     params: TrueParams = field(repr=False)
 
 
@@ -259,9 +277,8 @@ class SimResult:
 
 
 def _ic_valid(ic6: FloatArray) -> bool:
-    """A physically consistent inertia about the COM: eigenvalues >= 0 satisfying the
-    triangle inequality."""
-    ev = np.linalg.eigvalsh(sym_from6(ic6))
+    """A physically consistent inertia about the COM (eigenvalues >= 0, triangle rule)."""
+    ev = np.linalg.eigvalsh(sym_from6(np.asarray(ic6, dtype=np.float64)))
     tol = 1e-12 * max(1.0, float(np.max(np.abs(ev))))
     return bool(ev[0] >= -tol and ev[0] + ev[1] >= ev[2] - tol)
 
@@ -269,7 +286,7 @@ def _ic_valid(ic6: FloatArray) -> bool:
 def draw_true_params(cfg: Config | RobotModel, mode: ParamsMode = "random", *,
                      rng: np.random.Generator | None = None) -> TrueParams:
     """A robot of the box: ``"nominal"`` values, ``"random"`` (uniform in every interval)
-    or ``"vertex"`` (every uncertain value at a random end of its interval).
+    or ``"vertex"`` (every uncertain value at a random end of its interval: a corner).
 
     Inertias given as entry boxes are redrawn until physically consistent.
     """
@@ -281,35 +298,34 @@ def draw_true_params(cfg: Config | RobotModel, mode: ParamsMode = "random", *,
 
     def pick(lo: float, hi: float, nom: float) -> float:
         if mode == "nominal" or lo == hi:
-            return nom if lo <= nom <= hi else lo
+            return float(nom) if lo <= nom <= hi else float(lo)
         if mode == "vertex":
-            return lo if gen.uniform() < 0.5 else hi
+            return float(lo) if gen.uniform() < 0.5 else float(hi)
         return float(gen.uniform(lo, hi))
 
     bodies = []
     for b in model.bodies:
         if not b.uncertain:
-            bodies.append(BodyParams(b.name, b.mass_nom, _xyz_tuple(b.com_nom),
+            bodies.append(BodyParams(b.name, float(b.mass_nom), _xyz(b.com_nom),
                                      tuple(map(float, b.ic_nom))))
             continue
         mass = pick(b.mass.lo, b.mass.hi, b.mass_nom)
-        com = _xyz_tuple([pick(b.com[k, 0], b.com[k, 1], b.com_nom[k]) for k in range(3)])
+        com = _xyz([pick(b.com[k, 0], b.com[k, 1], b.com_nom[k]) for k in range(3)])
         if b.ic_box is None:
             assert b.inertia_scale is not None
-            s_nom = b.inertia_scale.clip(1.0)
-            ic = pick(b.inertia_scale.lo, b.inertia_scale.hi, s_nom) * b.ic_ref
+            sc = b.inertia_scale
+            ic = pick(sc.lo, sc.hi, sc.clip(1.0)) * b.ic_ref
         else:
             box = b.ic_box
             for _ in range(1000):
                 ic = np.array([pick(box[k, 0], box[k, 1], b.ic_nom[k]) for k in range(6)])
-                if _ic_valid(ic) or mode == "nominal":
+                if mode == "nominal" or _ic_valid(ic):
                     break
             else:
                 raise SimulationError(f"true params: no physically consistent inertia found "
                                       f"in the box of {b.name} ({mode})")
         bodies.append(BodyParams(b.name, mass, com, tuple(map(float, ic))))
-    jb = model.joint_box
-    perm = model.perm
+    jb, perm = model.joint_box, model.perm
 
     def terms(a: FloatArray) -> tuple[float, ...]:
         nom = JointBox.nominal(a)
@@ -322,21 +338,21 @@ def draw_true_params(cfg: Config | RobotModel, mode: ParamsMode = "random", *,
 
 
 def _check_inside(model: RobotModel, p: TrueParams) -> None:
-    """Raise :class:`SimulationError` if ``p`` is not a robot of the box."""
-    names = [b.name for b in model.bodies]
-    if sorted(names) != sorted(b.name for b in p.bodies):
-        raise SimulationError(f"true params: bodies {[b.name for b in p.bodies]} do not "
-                              f"match the model's {names}")
+    """Raise :class:`SimulationError` unless ``p`` is a robot of the box."""
+    names = sorted(b.name for b in model.bodies)
+    if names != sorted(b.name for b in p.bodies):
+        raise SimulationError(f"true params: bodies {sorted(b.name for b in p.bodies)} do "
+                              f"not match the model's {names}")
     for box in model.bodies:
         tb = p.body(box.name)
         where = f"true params: body {box.name}"
         if not box.mass.lo <= tb.mass <= box.mass.hi:
-            raise SimulationError(f"{where}: mass {tb.mass:g} outside {box.mass}")
+            raise SimulationError(f"{where}: mass {tb.mass:g} kg outside {box.mass}")
         for k in range(3):
             if not box.com[k, 0] <= tb.com[k] <= box.com[k, 1]:
-                raise SimulationError(f"{where}: com[{k}] {tb.com[k]:g} outside "
+                raise SimulationError(f"{where}: com {'xyz'[k]} {tb.com[k]:g} m outside "
                                       f"[{box.com[k, 0]:g}, {box.com[k, 1]:g}]")
-        ic = np.array(tb.inertia)
+        ic = np.array(tb.inertia, dtype=np.float64)
         if box.ic_box is not None:
             bad = (ic < box.ic_box[:, 0]) | (ic > box.ic_box[:, 1])
             if np.any(bad):
@@ -346,28 +362,25 @@ def _check_inside(model: RobotModel, p: TrueParams) -> None:
         else:
             sc = box.inertia_scale
             assert sc is not None
-            ref = box.ic_ref
-            k = int(np.argmax(np.abs(ref)))
-            s = ic[k] / ref[k] if ref[k] != 0 else 1.0
-            ok = (sc.lo * (1 - 1e-12) <= s <= sc.hi * (1 + 1e-12)
-                  and np.allclose(ic, s * ref, rtol=1e-9, atol=1e-15))
-            if not ok:
-                raise SimulationError(f"{where}: inertia is not scale x URDF inertia with "
-                                      f"scale in {sc}")
+            k = int(np.argmax(np.abs(box.ic_ref)))
+            s = ic[k] / box.ic_ref[k] if box.ic_ref[k] != 0 else 1.0
+            if not (sc.lo * (1 - 1e-12) <= s <= sc.hi * (1 + 1e-12)
+                    and np.allclose(ic, s * box.ic_ref, rtol=1e-9, atol=1e-15)):
+                raise SimulationError(f"{where}: inertia must be scale x the URDF inertia "
+                                      f"with scale in {sc}")
         if not _ic_valid(ic):
             raise SimulationError(f"{where}: inertia is not physically consistent")
-    jb = model.joint_box
-    perm = model.perm
-    named: list[tuple[str, tuple[float, ...] | None, FloatArray | None]] = [
+    jb, perm = model.joint_box, model.perm
+    checks: list[tuple[str, tuple[float, ...] | None, FloatArray | None]] = [
         ("rotor_inertia", p.rotor_inertia, jb.rotor), ("viscous", p.viscous, jb.viscous),
-        ("coulomb", p.coulomb, jb.coulomb), ("coulomb_extra", p.coulomb_extra,
-                                             jb.coulomb_extra),
+        ("coulomb", p.coulomb, jb.coulomb), ("coulomb_extra", p.coulomb_extra, jb.coulomb_extra),
         ("torque_per_amp", p.torque_per_amp, jb.torque_per_amp)]
-    for key, vals, box_a in named:
+    for key, vals, box_a in checks:
         if box_a is None or vals is None:
-            if (box_a is None) != (vals is None):
-                raise SimulationError(f"true params: {key} given for a config without it"
-                                      if box_a is None else f"true params: {key} missing")
+            if box_a is not None:
+                raise SimulationError(f"true params: {key} missing")
+            if vals is not None:
+                raise SimulationError(f"true params: {key} given, the config has none")
             continue
         if len(vals) != model.n:
             raise SimulationError(f"true params: {key} needs {model.n} values")
@@ -380,7 +393,8 @@ def _check_inside(model: RobotModel, p: TrueParams) -> None:
 
 def _pin_model_with(model: RobotModel, bodies: Sequence[BodyParams],
                     rotor_model: FloatArray) -> Any:
-    """A copy of ``model.pin_model`` with the given body parameters and armature."""
+    """A copy of ``model.pin_model`` with these bodies' inertias and ``armature``
+    ``rotor_model`` (n,) (model order)."""
     import pinocchio as pin
 
     pm = pin.Model(model.pin_model)
@@ -399,64 +413,114 @@ def _pin_model_with(model: RobotModel, bodies: Sequence[BodyParams],
 # --------------------------------------------------------------------------- motion
 
 
+@dataclass(frozen=True)
+class Motion:
+    """A random desired motion: the sampled ``trajectory`` (configured order) and the
+    ``waypoints`` (K, n) and segment ``durations`` (K - 1,) (s) it was built from."""
+
+    trajectory: Trajectory
+    waypoints: FloatArray
+    durations: FloatArray
+
+
 def _position_range(cfg: Config, joint: str) -> tuple[float, float]:
     uj = cfg.urdf_info.joints[joint]
     if uj.type == "continuous" or uj.lower is None or uj.upper is None:
-        return (-math.pi, math.pi) if uj.type != "prismatic" else (-0.5, 0.5)
+        return (-0.5, 0.5) if uj.type == "prismatic" else (-math.pi, math.pi)
     return float(uj.lower), float(uj.upper)
 
 
 def random_motion(cfg: Config, rng: np.random.Generator, samples: int, dt: float,
-                  settings: MotionSettings | None = None) -> Trajectory:
+                  settings: MotionSettings | None = None, *,
+                  model: RobotModel | None = None) -> Motion:
     """A smooth random motion of ``samples`` points every ``dt`` s, at rest at both ends.
 
     Quintic segments (:func:`~iacli.trajectory.waypoint_trajectory`) through random
-    waypoints inside the joint limits; a draw whose velocity changes sign inside a
-    segment (a fast reversal) is rejected, so reversals happen at waypoints, at zero
-    acceleration. Arrays (T, n), configured joint order.
+    waypoints inside the joint limits. A draw is rejected when its velocity changes sign
+    inside a segment (reversals then happen at waypoints, at zero acceleration, and cross
+    the zero-velocity band slowly, like the paper's motions) or when the guaranteed
+    envelope of the box (every 5th sample) leaves ``settings.limit_fraction`` of the
+    configured current (else torque) limits: every robot of the box can follow it, with
+    room for the controller's feedback.
     """
     ms = settings or MotionSettings()
     total = (samples - 1) * dt
-    n = cfg.n
     ranges = np.array([_position_range(cfg, j) for j in cfg.joints])
     mid = ranges.mean(axis=1)
     half = 0.5 * ms.span * (ranges[:, 1] - ranges[:, 0])
     moving = total - 2 * ms.rest
-    if moving < ms.segment[0]:
-        raise SimulationError(f"duration {total + dt:g} s too short for one segment of "
-                              f"{ms.segment[0]:g} s and {ms.rest:g} s rests")
+    if moving < 0.2:
+        raise SimulationError(f"duration {total + dt:g} s leaves no time to move between the "
+                              f"{ms.rest:g} s rests")
+    seg_lo = min(ms.segment[0], moving)
+    limits = cfg.limits.current or cfg.limits.torque
+    rm = model if model is not None or limits is None else build_model(cfg)
     for _ in range(200):
         durs: list[float] = []
-        while sum(durs) + ms.segment[0] <= moving:
-            durs.append(float(rng.uniform(*ms.segment)))
+        while sum(durs) + seg_lo <= moving:
+            durs.append(float(rng.uniform(seg_lo, max(seg_lo, ms.segment[1]))))
         durs[-1] = min(durs[-1], moving - sum(durs[:-1]))
-        if durs[-1] < ms.segment[0] * 0.5:
-            durs = durs[:-1]
-        wps = [mid + rng.uniform(-1, 1, n) * half]
+        lo, hi = mid - half, mid + half
+        wps = [_pose(cfg, rm, limits, rng, lo, hi, ms.static_fraction)]
         for d in durs:
-            # quintic peak speed is 1.875 x the mean speed
-            reach = np.minimum(ms.speed * d / 1.875, ms.max_step)
-            lo = np.maximum(mid - half, wps[-1] - reach)
-            hi = np.minimum(mid + half, wps[-1] + reach)
-            wps.append(rng.uniform(lo, hi))
-        all_wps = [wps[0], *wps, wps[-1]]
-        all_durs = [ms.rest, *durs, total - ms.rest - sum(durs)]
-        traj = waypoint_trajectory(np.array(all_wps), all_durs, cfg.joints, samples=samples)
-        if _no_inner_reversal(traj, np.cumsum([0.0, *all_durs]), dt):
-            return traj
-    raise SimulationError("could not draw a motion without fast reversals; change "
-                          "MotionSettings")
+            reach = np.minimum(ms.speed * d / 1.875, ms.max_step)  # quintic peak = 1.875 mean
+            wps.append(_pose(cfg, rm, limits, rng, np.maximum(lo, wps[-1] - reach),
+                             np.minimum(hi, wps[-1] + reach), ms.static_fraction))
+        all_wps = np.array([wps[0], *wps, wps[-1]])
+        all_durs = np.array([ms.rest, *durs, total - ms.rest - sum(durs)])
+        traj = waypoint_trajectory(all_wps, list(all_durs), cfg.joints, samples=samples)
+        knots = np.concatenate([[0.0], np.cumsum(all_durs)])
+        if not _reversals_at_knots(traj, knots, dt):
+            continue
+        if rm is not None and limits is not None and not _within_limits(
+                cfg, rm, traj, limits, ms.limit_fraction):
+            continue
+        return Motion(traj, all_wps, all_durs)
+    raise SimulationError("could not draw a motion without fast velocity reversals and "
+                          "inside the actuator limits; change MotionSettings")
 
 
-def _no_inner_reversal(traj: Trajectory, knots: FloatArray, dt: float) -> bool:
+def _pose(cfg: Config, rm: RobotModel | None, limits: tuple[Interval, ...] | None,
+          rng: np.random.Generator, lo: FloatArray, hi: FloatArray,
+          fraction: float) -> FloatArray:
+    """A random pose (n,) in [lo, hi] where the box's envelope at rest stays inside
+    ``fraction`` x the limits (the first of 32 candidates that does; else the best)."""
+    cand = rng.uniform(lo, hi, (32, cfg.n))
+    if rm is None or limits is None:
+        return np.asarray(cand[0])
+    from iacli.dynamics.envelope import torque_envelope
+
+    unit: Unit = "current" if cfg.limits.current is not None else "torque"
+    zero = np.zeros_like(cand)
+    env = torque_envelope(rm, cand, zero, (zero, zero), unit=unit)
+    lim = np.array([max(-iv.lo, iv.hi) for iv in limits])
+    use = np.max(np.maximum(np.abs(env.lower), np.abs(env.upper)) / lim, axis=1)
+    ok = np.flatnonzero(use <= fraction)
+    return np.asarray(cand[ok[0]] if ok.size else cand[np.argmin(use)])
+
+
+def _within_limits(cfg: Config, rm: RobotModel, traj: Trajectory,
+                   limits: tuple[Interval, ...], fraction: float) -> bool:
+    """True if the box's envelope along ``traj`` stays inside ``fraction`` x limits."""
+    from iacli.dynamics.envelope import torque_envelope
+
+    sel = slice(None, None, 5)
+    unit: Unit = "current" if cfg.limits.current is not None else "torque"
+    env = torque_envelope(rm, traj.q[sel], traj.qd[sel], (traj.qdd[sel], traj.qdd[sel]),
+                          unit=unit)
+    lo = np.array([iv.lo for iv in limits]) * fraction
+    hi = np.array([iv.hi for iv in limits]) * fraction
+    return bool(np.all(env.lower >= lo) and np.all(env.upper <= hi))
+
+
+def _reversals_at_knots(traj: Trajectory, knots: FloatArray, dt: float) -> bool:
     """True if every velocity sign change happens within a few samples of a waypoint."""
-    v = traj.qd
-    s = np.sign(np.where(np.abs(v) < 1e-9, 0.0, v))
-    for j in range(v.shape[1]):
+    s = np.sign(np.where(np.abs(traj.qd) < 1e-9, 0.0, traj.qd))
+    for j in range(s.shape[1]):
         nz = np.flatnonzero(s[:, j])
         flips = nz[1:][s[nz[1:], j] != s[nz[:-1], j]]
         for k in flips:
-            if np.min(np.abs(knots - traj.time[k])) > 0.05 * (knots[1] - knots[0]) + 2 * dt:
+            if np.min(np.abs(knots - traj.time[k])) > 0.1 + 2 * dt:
                 return False
     return True
 
@@ -472,8 +536,8 @@ def _smooth_sign(v: FloatArray, width: FloatArray) -> FloatArray:
 
 def _disturbance(rng: np.random.Generator, jb: JointBox, frac: float,
                  times: FloatArray) -> tuple[FloatArray, dict[str, Any]]:
-    """True disturbance (len(times), n) model order, N·m: midpoint of ``[d]`` plus
-    ``frac`` x half-width x a sum of 3 sinusoids normalised to [-1, 1]."""
+    """True disturbance (len(times), n), model order, N·m: the midpoint of ``[d]`` plus
+    ``frac`` x half-width x a sum of 3 sinusoids (0.1-2 Hz) normalised to [-1, 1]."""
     n = jb.disturbance.shape[0]
     freq = rng.uniform(0.1, 2.0, (3, n))
     phase = rng.uniform(0, 2 * np.pi, (3, n))
@@ -484,8 +548,78 @@ def _disturbance(rng: np.random.Generator, jb: JointBox, frac: float,
     s = np.zeros((len(times), n))
     for c in range(3):
         s += amp[c] * np.sin(2 * np.pi * freq[c] * times[:, None] + phase[c])
-    return mid + half * s, {"freq_hz": freq.T.tolist(), "phase": phase.T.tolist(),
+    return mid + half * s, {"freq_hz": freq.T.tolist(), "phase_rad": phase.T.tolist(),
                             "amp": (amp * half).T.tolist(), "offset": mid.tolist()}
+
+
+def _limits(cfg: Config, unit: str, inv: NDArray[np.int64]) -> tuple[FloatArray, FloatArray]:
+    """Command limits (model order) in the effort's unit; ±inf when not configured."""
+    lim: tuple[Interval, ...] | None = (cfg.limits.current if unit == "current"
+                                        else cfg.limits.torque)
+    if lim is None:
+        return np.full(cfg.n, -np.inf), np.full(cfg.n, np.inf)
+    return np.array([iv.lo for iv in lim])[inv], np.array([iv.hi for iv in lim])[inv]
+
+
+def _validate(cfg: Config, jb: JointBox, ns: NoiseSettings, cs: ControllerSettings,
+              collisions: Sequence[Collision], t0: float, duration: float, dt: float,
+              friction_smoothing: float, tpa_t: FloatArray) -> FloatArray:
+    """Reject settings the detector's model cannot explain; return the true friction
+    smoothing width (n,) (rad/s, model order)."""
+    n = cfg.n
+    band = jb.band
+    w_avail = np.minimum(band[:, 1] - ns.velocity, -(band[:, 0] + ns.velocity))
+    if np.any(w_avail <= 0):
+        raise SimulationError(
+            f"noise.velocity = {ns.velocity:g} rad/s: the zero-velocity band "
+            f"(friction.zero_velocity_band) must contain 0 with more than the velocity noise "
+            f"on both sides, else measured and true Coulomb signs can differ outside it")
+    if not 0 < friction_smoothing <= 1:
+        raise SimulationError("friction_smoothing must be in (0, 1]")
+    if not 0 <= ns.disturbance_fraction <= 1:
+        raise SimulationError("noise.disturbance_fraction must be in [0, 1]")
+    if min(ns.velocity, ns.effort, ns.position_resolution) < 0:
+        raise SimulationError("noise bounds must be >= 0")
+    d_half = 0.5 * (jb.disturbance[:, 1] - jb.disturbance[:, 0])
+    vis_hi = np.max(np.abs(jb.viscous), axis=1)
+    need = ns.disturbance_fraction * d_half + ns.effort * tpa_t + vis_hi * ns.velocity
+    if np.any((need > 0) & (need >= d_half)):
+        raise SimulationError(
+            f"noise: effort noise {ns.effort:g} (x torque_per_amp), viscous x velocity noise "
+            f"and {ns.disturbance_fraction:g} x the disturbance do not fit inside [d] "
+            f"(disturbance) of every joint")
+    if cs.integrator not in ("rk4", "midpoint") or cs.substeps < 1:
+        raise SimulationError(f"controller: integrator must be rk4 or midpoint with substeps "
+                              f">= 1, got {cs.integrator!r}, {cs.substeps}")
+    if cs.observer_gain * dt >= 1.0:
+        raise SimulationError(f"controller.observer_gain x dt = {cs.observer_gain * dt:g} "
+                              f"must be < 1 (the discrete observer is unstable otherwise)")
+    for c in collisions:
+        if c.kind not in ("hit", "push"):
+            raise SimulationError(f"collision kind {c.kind!r}: expected hit or push")
+        if len(c.torque) != n:
+            raise SimulationError(f"collision at {c.t_start:g} s: torque needs {n} values "
+                                  f"(configured joint order)")
+        if not t0 <= c.t_start < c.t_end <= t0 + duration:
+            raise SimulationError(f"collision [{c.t_start:g}, {c.t_end:g}] s must lie in the "
+                                  f"log [{t0:g}, {t0 + duration:g}] s with start < end")
+        if c.kind == "push" and not 0 < c.ramp <= 0.5:
+            raise SimulationError("collision ramp must be in (0, 0.5]")
+    return np.asarray(friction_smoothing * w_avail)
+
+
+@dataclass
+class _Run:
+    """Outputs of the control loop, (steps, n) model order, all periods incl. pre-roll."""
+
+    q_meas: FloatArray
+    v_meas: FloatArray
+    q_true: FloatArray
+    v_true: FloatArray
+    a_true: FloatArray
+    cmd: FloatArray
+    sat: BoolArray
+    observer: FloatArray
 
 
 def simulate(
@@ -493,6 +627,7 @@ def simulate(
     *,
     duration: float = 10.0,
     dt: float = 0.002,
+    t0: float = 0.0,
     seed: int = 0,
     true_params: ParamsMode | TrueParams = "random",
     collisions: Sequence[Collision] = (),
@@ -502,298 +637,270 @@ def simulate(
     unit: Unit | None = None,
     recovery: float = 0.5,
     friction_smoothing: float = 0.5,
+    reversal_window: float = 0.06,
     strict: bool = False,
     model: RobotModel | None = None,
 ) -> SimResult:
-    """Simulate ``duration`` s of the configured robot, sampled (and controlled) every
-    ``dt`` s: T = round(duration / dt) samples at ``t_k = k dt``.
+    """Simulate ``duration`` s of the configured robot, controlled and sampled every ``dt``
+    s: T = round(duration / dt) samples at ``t_k = t0 + k dt`` (the log's clock, s; collision
+    times are on it).
 
-    ``seed`` fixes everything drawn (true parameters, motion, disturbance, noise), each
-    from its own stream: the same seed with and without ``collisions`` gives the same
-    robot, motion and noise. ``true_params``: a mode of :func:`draw_true_params` or an
-    explicit :class:`TrueParams` (checked to lie in the box). ``motion``: settings of
-    :func:`random_motion` or a desired :class:`~iacli.trajectory.Trajectory` sampled at
-    exactly ``t_k`` (configured order). ``unit``: of the logged effort; default
-    ``"current"`` when ``motors.torque_per_amp`` is configured, else ``"torque"``.
-    ``friction_smoothing``: the true Coulomb sign is smoothed over ``|qd| < w`` with ``w``
-    this fraction of (zero-velocity band half-width - velocity noise bound).
-    ``recovery`` (s): samples this long after a collision are excluded from the
-    free-motion checks. ``strict``: raise :class:`SimulationError` when a self-check
-    fails (otherwise it is logged as a warning and flagged in ``truth["checks"]``).
+    ``seed`` fixes everything drawn (true parameters, motion, disturbance, noise), each from
+    its own stream: the same seed with and without ``collisions`` gives the same robot,
+    motion and noise. ``true_params``: a mode of :func:`draw_true_params` or an explicit
+    :class:`TrueParams` (checked to lie in the box). ``motion``: settings of
+    :func:`random_motion`, or a desired :class:`~iacli.trajectory.Trajectory` with T
+    samples at ``t_k`` (configured order). ``unit`` of the logged effort: default
+    the config's ``detection.signal`` (what the detector will read it as).
+    ``recovery`` (s): samples this long after a collision are left out of the free-motion
+    checks. ``friction_smoothing``: the true Coulomb sign is smoothed over ``|qd| < w``,
+    ``w`` this fraction of (band half-width - velocity noise bound). ``reversal_window``
+    (s): see the module docstring (settled samples). ``strict``: raise
+    :class:`SimulationError` when a self-check fails (else a warning, and
+    ``truth["checks"]["ok"]`` says which). ``model``: ``build_model(cfg)``, to reuse.
 
-    Raises :class:`SimulationError` up front for settings that cannot satisfy the
-    detector's model (velocity noise not inside the zero-velocity band, effort noise and
-    disturbance not inside ``[d]``, bad collisions).
+    Raises :class:`SimulationError` up front for settings the detector's model cannot
+    explain: velocity noise not inside the zero-velocity band, effort noise + disturbance
+    not inside ``[d]``, collisions outside the log, an unstable observer gain.
     """
-    import pinocchio as pin
-
     t_wall = time.perf_counter()
     rm = model if model is not None else build_model(cfg)
     cs = controller or ControllerSettings()
     ns = noise or NoiseSettings()
-    n = rm.n
-    perm = rm.perm
+    n, perm, jb = rm.n, rm.perm, rm.joint_box
     inv = np.argsort(perm)
-    jb = rm.joint_box
     if unit is None:
-        unit = "current" if cfg.terms.torque_per_amp is not None else "torque"
+        unit = "current" if cfg.detection.signal == "current" else "torque"
     if unit == "current":
         cfg.require_torque_per_amp("a simulated current log")
     elif unit != "torque":
         raise SimulationError(f"unit: expected torque or current, got {unit!r}")
-    steps = int(round(duration / dt))
+    steps = round(duration / dt)
     if steps < 2 or abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
-        raise SimulationError(f"duration {duration:g} s is not a whole number (>= 2) of "
+        raise SimulationError(f"duration {duration:g} s must be a whole number (>= 2) of "
                               f"dt = {dt:g} s")
-    ss = np.random.SeedSequence(seed).spawn(4)
-    rng_par, rng_mot, rng_dist, rng_noise = (np.random.default_rng(s) for s in ss)
+    rng_par, rng_mot, rng_dist, rng_noise = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
 
-    # ---- true robot
+    # ---- the true robot and the controller's nominal one
     if isinstance(true_params, TrueParams):
-        tp = true_params
+        tp, mode = true_params, "explicit"
         _check_inside(rm, tp)
-        mode = "explicit"
     else:
-        tp = draw_true_params(rm, true_params, rng=rng_par)
-        mode = str(true_params)
+        tp, mode = draw_true_params(rm, true_params, rng=rng_par), str(true_params)
+    nom = draw_true_params(rm, "nominal")
 
     def mord(vals: Sequence[float]) -> FloatArray:
         return np.asarray(vals, dtype=np.float64)[inv]
 
-    rotor_t, visc_t = mord(tp.rotor_inertia), mord(tp.viscous)
-    fc1_t, fc2_t = mord(tp.coulomb), mord(tp.coulomb_extra)
-    tpa_t = mord(tp.torque_per_amp) if tp.torque_per_amp is not None else np.ones(n)
-    nom = draw_true_params(rm, "nominal")
-    pm_true = _pin_model_with(rm, tp.bodies, rotor_t)
-    pm_nom = _pin_model_with(rm, nom.bodies, JointBox.nominal(jb.rotor))
-    d_true, d_nom = pm_true.createData(), pm_nom.createData()
-    visc_n, fc1_n = JointBox.nominal(jb.viscous), JointBox.nominal(jb.coulomb)
-    fc2_n = JointBox.nominal(jb.coulomb_extra)
-    tpa_n = (JointBox.nominal(jb.torque_per_amp) if jb.torque_per_amp is not None
-             else np.ones(n))
-    if unit == "torque":
+    truej = {"rotor": mord(tp.rotor_inertia), "viscous": mord(tp.viscous),
+             "coulomb": mord(tp.coulomb), "coulomb_extra": mord(tp.coulomb_extra)}
+    if unit == "current":
+        assert tp.torque_per_amp is not None and jb.torque_per_amp is not None
+        tpa_t, tpa_n = mord(tp.torque_per_amp), JointBox.nominal(jb.torque_per_amp)
+    else:
         tpa_t = tpa_n = np.ones(n)
+    width = _validate(cfg, jb, ns, cs, collisions, t0, duration, dt, friction_smoothing,
+                      tpa_t)
+    pm_true = _pin_model_with(rm, tp.bodies, truej["rotor"])
+    pm_nom = _pin_model_with(rm, nom.bodies, JointBox.nominal(jb.rotor))
 
-    # ---- settings that the detector's model needs
-    band = jb.band
-    w_avail = np.minimum(band[:, 1] - ns.velocity, -(band[:, 0] + ns.velocity))
-    if np.any(w_avail <= 0):
-        j = cfg.joints[int(np.argmin(w_avail[perm]))]
-        raise SimulationError(
-            f"noise.velocity {ns.velocity:g} rad/s is not inside the zero-velocity band of "
-            f"{j} (friction.zero_velocity_band): near zero velocity the measured and true "
-            f"Coulomb signs could differ outside the band")
-    if not 0 < friction_smoothing <= 1:
-        raise SimulationError("friction_smoothing must be in (0, 1]")
-    width = friction_smoothing * w_avail
-    d_half = 0.5 * (jb.disturbance[:, 1] - jb.disturbance[:, 0])
-    eff_noise_tq = ns.effort * (tpa_t if unit == "current" else np.ones(n))
-    need = ns.disturbance_fraction * d_half + eff_noise_tq
-    if np.any(need >= d_half) and (ns.effort > 0 or ns.disturbance_fraction > 0):
-        j = cfg.joints[int(np.argmax((need - d_half)[perm]))]
-        raise SimulationError(
-            f"noise: effort noise ({ns.effort:g} {'A' if unit == 'current' else 'N·m'}) plus "
-            f"{ns.disturbance_fraction:g} x the disturbance does not fit inside [d] of {j}")
-    if not 0 <= ns.disturbance_fraction <= 1:
-        raise SimulationError("noise.disturbance_fraction must be in [0, 1]")
-    for c in collisions:
-        if c.kind not in ("hit", "push"):
-            raise SimulationError(f"collision kind {c.kind!r}: expected hit or push")
-        if len(c.torque) != n:
-            raise SimulationError(f"collision at {c.t_start:g} s: torque needs {n} values "
-                                  f"(configured joint order)")
-        if not 0 <= c.t_start < c.t_end <= duration:
-            raise SimulationError(f"collision [{c.t_start:g}, {c.t_end:g}] s must lie in "
-                                  f"[0, {duration:g}] s with start < end")
-        if c.kind == "push" and not 0 < c.ramp <= 0.5:
-            raise SimulationError("collision ramp must be in (0, 0.5]")
-
-    # ---- desired motion (configured order -> model order)
+    # ---- desired motion, configured order -> model order, with the pre-roll hold
     if isinstance(motion, Trajectory):
         traj = motion
-        if traj.q.shape != (steps, n) or not np.allclose(traj.time, np.arange(steps) * dt,
-                                                          atol=1e-9):
-            raise SimulationError(f"motion: the trajectory must have {steps} samples at "
-                                  f"t_k = k dt")
+        motion_info: dict[str, Any] = {"kind": "given"}
+        if traj.q.shape != (steps, n) or not np.allclose(
+                traj.time - traj.time[0], np.arange(steps) * dt, atol=1e-9):
+            raise SimulationError(f"motion: the trajectory must have {steps} samples every "
+                                  f"{dt:g} s")
     else:
-        traj = random_motion(cfg, rng_mot, steps, dt, motion)
-    pre = int(round(cs.preroll / dt))
+        mo = random_motion(cfg, rng_mot, steps, dt, motion, model=rm)
+        traj = mo.trajectory
+        motion_info = {"kind": "random quintic segments", "waypoints": mo.waypoints.tolist(),
+                       "durations": mo.durations.tolist(),
+                       "settings": asdict(motion or MotionSettings())}
+    pre = round(cs.preroll / dt)
     total = pre + steps
-    qd_des = np.zeros((total, n))
-    q_des = np.empty((total, n))
-    a_des = np.zeros((total, n))
-    q_des[:pre] = traj.q[0, inv]
-    q_des[pre:], qd_des[pre:], a_des[pre:] = traj.q[:, inv], traj.qd[:, inv], traj.qdd[:, inv]
+    q_des = np.concatenate([np.repeat(traj.q[:1, inv], pre, axis=0), traj.q[:, inv]])
+    qd_des = np.concatenate([np.zeros((pre, n)), traj.qd[:, inv]])
+    a_des = np.concatenate([np.zeros((pre, n)), traj.qdd[:, inv]])
 
-    # ---- time grids: stage times of RK4 (half substeps) over every period
+    # ---- forces on the grid of half substeps (every integrator stage time)
     sub = cs.substeps
-    h = dt / sub
-    grid_t = (np.arange(total * 2 * sub + 1) * (0.5 * h)) - pre * dt
+    grid_t = (t0 - pre * dt) + np.arange(total * 2 * sub + 1, dtype=np.float64) * (0.5 * dt
+                                                                                   / sub)
     dist_grid, dist_info = _disturbance(rng_dist, jb, ns.disturbance_fraction, grid_t)
     ext_grid = np.zeros_like(dist_grid)
     for c in collisions:
         ext_grid += c.shape(grid_t)[:, None] * np.asarray(c.torque, dtype=np.float64)[inv]
-    force_grid = dist_grid + ext_grid
     vnoise = rng_noise.uniform(-ns.velocity, ns.velocity, (total, n))
     enoise = rng_noise.uniform(-ns.effort, ns.effort, (total, n))
-    res = ns.position_resolution
 
-    # ---- limits of the command (model order, in the effort's unit)
-    if unit == "current" and cfg.limits.current is not None:
-        lim = cfg.limits.current
-    elif unit == "torque" and cfg.limits.torque is not None:
-        lim = cfg.limits.torque
-    else:
-        lim = None
-    if lim is not None:
-        cmd_lo = np.array([iv.lo for iv in lim])[inv]
-        cmd_hi = np.array([iv.hi for iv in lim])[inv]
-    else:
-        cmd_lo, cmd_hi = np.full(n, -np.inf), np.full(n, np.inf)
-
-    identity_q = (rm.pin_model.nq == n and not np.any(rm.q_unbounded)
-                  and np.array_equal(rm.q_index, np.arange(n)))
-
-    def pq(q: FloatArray) -> FloatArray:
-        return q if identity_q else rm.to_pin_q(q)
-
-    kp, kd = cs.omega**2, 2 * cs.zeta * cs.omega
-    ko = cs.observer_gain
-    fw = cs.friction_width
-
-    def accel(q: FloatArray, v: FloatArray, tau: FloatArray, i: int) -> FloatArray:
-        x = np.clip(v / width, -1.0, 1.0)
-        fric = visc_t * v + fc1_t * (x * (1.5 - 0.5 * x * x)) + fc2_t
-        return np.asarray(pin.aba(pm_true, d_true, pq(q), v, tau - fric + force_grid[i]))
-
-    q = q_des[0].copy()
-    v = np.zeros(n)
-    obs_sum = np.zeros(n)
-    p0: FloatArray | None = None
-    r = np.zeros(n)
-    out_q = np.empty((total, n))
-    out_v = np.empty((total, n))
-    out_qt = np.empty((total, n))
-    out_vt = np.empty((total, n))
-    out_at = np.empty((total, n))
-    out_cmd = np.empty((total, n))
-    out_sat = np.zeros((total, n), dtype=bool)
-    out_r = np.empty((total, n))
-    for k in range(total):
-        qm = res * np.round(q / res) if res > 0 else q.copy()
-        vm = v + vnoise[k]
-        qmp = pq(qm)
-        # momentum observer (nominal model): p_dot = tau - beta + delta
-        mn = pin.crba(pm_nom, d_nom, qmp)
-        mn = np.triu(mn) + np.triu(mn, 1).T
-        p = mn @ vm
-        cor = pin.computeCoriolisMatrix(pm_nom, d_nom, qmp, vm)
-        grav = pin.computeGeneralizedGravity(pm_nom, d_nom, qmp)
-        ff = visc_n * qd_des[k] + fc1_n * _smooth_sign(qd_des[k], np.full(n, fw)) + fc2_n
-        beta = grav + ff - cor.T @ vm
-        if p0 is None:
-            p0 = p.copy()
-        r = ko * (p - p0 - obs_sum) if ko > 0 else np.zeros(n)
-        u = a_des[k] + kp * (q_des[k] - qm) + kd * (qd_des[k] - vm)
-        tau_cmd = np.asarray(pin.rnea(pm_nom, d_nom, qmp, vm, u)) + ff - r
-        cmd = tau_cmd / tpa_n
-        sat = (cmd < cmd_lo) | (cmd > cmd_hi)
-        cmd = np.clip(cmd, cmd_lo, cmd_hi)
-        tau_app = tpa_t * cmd
-        if ko > 0:
-            obs_sum += dt * (tpa_n * cmd - beta + r)
-        out_q[k], out_v[k], out_qt[k], out_vt[k] = qm, vm, q, v
-        out_cmd[k], out_sat[k], out_r[k] = cmd, sat, r
-        base = 2 * sub * k
-        for s in range(sub):
-            i0 = base + 2 * s
-            a1 = accel(q, v, tau_app, i0)
-            if s == 0:
-                out_at[k] = a1
-            v2 = v + 0.5 * h * a1
-            a2 = accel(q + 0.5 * h * v, v2, tau_app, i0 + 1)
-            v3 = v + 0.5 * h * a2
-            a3 = accel(q + 0.5 * h * v2, v3, tau_app, i0 + 1)
-            v4 = v + h * a3
-            a4 = accel(q + h * v3, v4, tau_app, i0 + 2)
-            q = q + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
-            v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+    run = _control_loop(rm, cs, ns, pm_true, pm_nom, truej, jb, tpa_t, tpa_n, width,
+                        _limits(cfg, unit, inv), q_des, qd_des, a_des,
+                        dist_grid + ext_grid, vnoise, dt)
     wall = time.perf_counter() - t_wall
 
-    # ---- logged part, model order
+    # ---- the logged part
     sl = slice(pre, total)
     at_samples = np.arange(pre, total) * 2 * sub
-    effort_m = out_cmd[sl] + enoise[sl]
-    t_log = np.arange(steps) * dt
-    ext_s = ext_grid[at_samples]
-    dist_s = dist_grid[at_samples]
+    effort = run.cmd[sl] + enoise[sl]
+    t_log = t0 + np.arange(steps, dtype=np.float64) * dt
     free = np.ones(steps, dtype=bool)
     for c in collisions:
         free &= ~((t_log >= c.t_start - 1e-12) & (t_log <= c.t_end + recovery))
-    checks = _self_checks(rm, pm_true, d_true, pq, unit, out_q[sl], out_v[sl], out_qt[sl],
-                          out_vt[sl], out_at[sl], effort_m, a_des[sl], tpa_t, visc_t, fc1_t,
-                          fc2_t, width, free, out_sat[sl], ns, dist_s)
+    checks = _self_checks(rm, pm_true, unit, run.q_meas[sl], run.v_meas[sl], run.v_true[sl],
+                          run.a_true[sl], effort, a_des[sl], tpa_t, truej, width, free,
+                          run.sat[sl], ns, dist_grid[at_samples], dt, reversal_window)
 
     def cfg_order(a: FloatArray) -> FloatArray:
         return np.ascontiguousarray(a[:, perm])
 
     chunk = LogChunk(
-        t=t_log, position=cfg_order(out_q[sl]), velocity=cfg_order(out_v[sl]),
-        effort=cfg_order(effort_m), desired_position=cfg_order(q_des[sl]),
+        t=t_log, position=cfg_order(run.q_meas[sl]), velocity=cfg_order(run.v_meas[sl]),
+        effort=cfg_order(effort), desired_position=cfg_order(q_des[sl]),
         desired_velocity=cfg_order(qd_des[sl]), desired_acceleration=cfg_order(a_des[sl]),
         index=np.arange(steps, dtype=np.int64))
-    joints = cfg.joints
-    truth = _truth(cfg, rm, tp, mode, seed, duration, dt, unit, cs, ns, width, dist_info,
-                   collisions, traj, checks, wall, recovery)
-    failed = [k for k, v in checks["ok"].items() if not v]
+    truth = _truth(cfg, rm, tp, mode, seed, t_log, dt, unit, cs, ns, width, dist_info,
+                   collisions, motion_info, checks, wall, recovery)
+    failed = [k for k, ok in checks["ok"].items() if not ok]
     if failed:
-        msg = (f"simulation self-check failed: {', '.join(failed)} (truth['checks'] has the "
-               f"figures)")
+        msg = (f"simulation self-check failed: {', '.join(failed)} (figures in "
+               f"truth['checks'])")
         if strict:
             raise SimulationError(msg)
         log.warning("%s", msg)
     log.info("simulated %d samples (+%d pre-roll) in %.2f s", steps, pre, wall)
-    return SimResult(chunk, joints, unit, truth, cfg_order(out_qt[sl]), cfg_order(out_vt[sl]),
-                     cfg_order(out_at[sl]), cfg_order(ext_s), cfg_order(dist_s), free, tp)
+    return SimResult(chunk, cfg.joints, unit, truth, cfg_order(run.q_true[sl]),
+                     cfg_order(run.v_true[sl]), cfg_order(run.a_true[sl]),
+                     cfg_order(ext_grid[at_samples]), cfg_order(dist_grid[at_samples]),
+                     free, tp)
 
 
-def _self_checks(rm: RobotModel, pm_true: Any, d_true: Any, pq: Any, unit: str,
-                 qm: FloatArray, vm: FloatArray, qt: FloatArray, vt: FloatArray,
-                 at: FloatArray, effort: FloatArray, a_des: FloatArray, tpa_t: FloatArray,
-                 visc_t: FloatArray, fc1_t: FloatArray, fc2_t: FloatArray, width: FloatArray,
-                 free: NDArray[np.bool_], sat: NDArray[np.bool_], ns: NoiseSettings,
-                 dist: FloatArray) -> dict[str, Any]:
-    """The realised model assumptions on the free-motion samples (arrays model order).
+def _pin_q(rm: RobotModel) -> Callable[[FloatArray], FloatArray]:
+    """Joint positions (n,) model order -> pinocchio's configuration vector."""
+    if (rm.pin_model.nq == rm.n and not np.any(rm.q_unbounded)
+            and np.array_equal(rm.q_index, np.arange(rm.n))):
+        return lambda q: q
+    return rm.to_pin_q
 
-    * ``accel_error``: max |qdd_true(t_k+) - qdd_d(t_k)| per joint vs ``acceleration_error``;
-    * ``residual``: the torque the box must explain by ``[d]``, i.e. logged effort (as
-      torque) minus the true model at the *measured* state and the true acceleration
-      (Coulomb at the true velocity): disturbance + effort noise + noise effects;
-    * ``certificate``: per sample and joint, the distance of the logged effort from the
-      set the box allows for the witness (true rigid-body parameters, acceleration
-      clipped into ``qdd_d + [delta_qdd]``, any F_c1, F_c2, d in their intervals):
-      ``> 0`` inside with that margin (N·m), ``< 0`` outside. A sufficient check of
-      containment in the exact envelope.
+
+def _control_loop(rm: RobotModel, cs: ControllerSettings, ns: NoiseSettings, pm_true: Any,
+                  pm_nom: Any, truej: dict[str, FloatArray], jb: JointBox,
+                  tpa_t: FloatArray, tpa_n: FloatArray, width: FloatArray,
+                  limits: tuple[FloatArray, FloatArray], q_des: FloatArray,
+                  qd_des: FloatArray, a_des: FloatArray, force_grid: FloatArray,
+                  vnoise: FloatArray, dt: float) -> _Run:
+    """The sampled controller and the integrated true dynamics (arrays model order).
+
+    ``force_grid`` (2 substeps x periods + 1, n): disturbance + external torque (N·m) at
+    every half substep. Per period k: measure, compute the command, hold it for ``dt``
+    while integrating ``M qdd + C qd + g + friction = tpa_true x cmd + force``.
     """
     import pinocchio as pin
 
-    perm = rm.perm
-    jb = rm.joint_box
-    names = rm.config.joints
+    total, n = q_des.shape
+    d_true, d_nom = pm_true.createData(), pm_nom.createData()
+    pq = _pin_q(rm)
+    visc_n, fc1_n = JointBox.nominal(jb.viscous), JointBox.nominal(jb.coulomb)
+    fc2_n = JointBox.nominal(jb.coulomb_extra)
+    fw = np.full(n, cs.friction_width)
+    kp, kd, ko = cs.omega**2, 2 * cs.zeta * cs.omega, cs.observer_gain
+    cmd_lo, cmd_hi = limits
+    res = ns.position_resolution
+    sub = cs.substeps
+    h = dt / sub
+    hh, h6 = 0.5 * h, h / 6.0
+    rk4 = cs.integrator == "rk4"
+    visc_t, fc2_t = truej["viscous"], truej["coulomb_extra"]
+    inv_w = 1.0 / width
+    c1, c3 = 1.5 * truej["coulomb"], -0.5 * truej["coulomb"]
+    aba, vmax, vmin = pin.aba, np.maximum, np.minimum
+
+    def accel(q: FloatArray, v: FloatArray, base: FloatArray) -> FloatArray:
+        """True acceleration; ``base`` (n,) = drive torque - F_c2 + disturbance + external
+        torque, N·m; F_v v + F_c1 sgn~(v) (eq. 21, C^1 cubic sign) is subtracted here."""
+        x = vmin(vmax(v * inv_w, -1.0), 1.0)
+        return np.asarray(aba(pm_true, d_true, pq(q), v,
+                              base - visc_t * v - x * (c1 + c3 * (x * x))))
+
+    def new() -> FloatArray:
+        return np.empty((total, n))
+
+    out = _Run(new(), new(), new(), new(), new(), new(), np.zeros((total, n), dtype=bool),
+               new())
+    q, v = q_des[0].copy(), np.zeros(n)
+    obs_sum = np.zeros(n)
+    p0: FloatArray | None = None
+    for k in range(total):
+        qm = res * np.round(q / res) if res > 0 else q.copy()
+        vm = v + vnoise[k]
+        qp = pq(qm)
+        # momentum observer on the nominal model: p_dot = tau - beta + delta, r -> delta
+        mn = pin.crba(pm_nom, d_nom, qp)
+        p = (np.triu(mn) + np.triu(mn, 1).T) @ vm
+        cor = pin.computeCoriolisMatrix(pm_nom, d_nom, qp, vm)
+        grav = pin.computeGeneralizedGravity(pm_nom, d_nom, qp)
+        ff = visc_n * qd_des[k] + fc1_n * _smooth_sign(qd_des[k], fw) + fc2_n
+        beta = grav + ff - cor.T @ vm
+        if p0 is None:
+            p0 = p.copy()
+        r = ko * (p - p0 - obs_sum) if ko > 0 else np.zeros(n)
+        u = a_des[k] + kp * (q_des[k] - qm) + kd * (qd_des[k] - vm)
+        cmd = (np.asarray(pin.rnea(pm_nom, d_nom, qp, vm, u)) + ff - r) / tpa_n
+        out.sat[k] = (cmd < cmd_lo) | (cmd > cmd_hi)
+        cmd = np.clip(cmd, cmd_lo, cmd_hi)
+        obs_sum += dt * (tpa_n * cmd - beta + r)
+        out.q_meas[k], out.v_meas[k], out.q_true[k], out.v_true[k] = qm, vm, q, v
+        out.cmd[k], out.observer[k] = cmd, r
+        stage = force_grid[2 * sub * k: 2 * sub * (k + 1) + 1] + (tpa_t * cmd - fc2_t)
+        for s in range(sub):
+            a1 = accel(q, v, stage[2 * s])
+            if s == 0:
+                out.a_true[k] = a1
+            v2 = v + hh * a1
+            a2 = accel(q + hh * v, v2, stage[2 * s + 1])
+            if rk4:
+                v3 = v + hh * a2
+                a3 = accel(q + hh * v2, v3, stage[2 * s + 1])
+                v4 = v + h * a3
+                a4 = accel(q + h * v3, v4, stage[2 * s + 2])
+                q = q + h6 * (v + 2.0 * (v2 + v3) + v4)
+                v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+            else:
+                q = q + h * v2
+                v = v + h * a2
+    return out
+
+
+def _self_checks(rm: RobotModel, pm_true: Any, unit: str, qm: FloatArray, vm: FloatArray,
+                 vt: FloatArray, at: FloatArray, effort: FloatArray, a_des: FloatArray,
+                 tpa_t: FloatArray, truej: dict[str, FloatArray], width: FloatArray,
+                 free: BoolArray, sat: BoolArray, ns: NoiseSettings, dist: FloatArray,
+                 dt: float, window: float) -> dict[str, Any]:
+    """The realised model assumptions (module docstring), arrays (T, n) model order;
+    figures per configured joint, over the free-motion samples."""
+    import pinocchio as pin
+
+    perm, jb, names = rm.perm, rm.joint_box, rm.config.joints
     t_n = qm.shape[0]
-    err = at - a_des
+    data = pm_true.createData()
+    pq = _pin_q(rm)
     acc_lo, acc_hi = jb.accel_error[:, 0], jb.accel_error[:, 1]
     qdd_c = np.clip(at, a_des + acc_lo, a_des + acc_hi)
     tau_eff = effort * tpa_t
-    rb_meas = np.empty_like(qm)
+    rb_true = np.empty_like(qm)
     rb_clip = np.empty_like(qm)
     for k in range(t_n):
         qp = pq(qm[k])
-        rb_meas[k] = pin.rnea(pm_true, d_true, qp, vm[k], at[k])
-        rb_clip[k] = pin.rnea(pm_true, d_true, qp, vm[k], qdd_c[k])
-    fric_true = visc_t * vm + fc1_t * _smooth_sign(vt, width) + fc2_t
-    resid = tau_eff - rb_meas - fric_true
-    # allowed set for the witness
+        rb_true[k] = pin.rnea(pm_true, data, qp, vm[k], at[k])
+        rb_clip[k] = pin.rnea(pm_true, data, qp, vm[k], qdd_c[k])
+    friction = (truej["viscous"] * vm + truej["coulomb"] * _smooth_sign(vt, width)
+                + truej["coulomb_extra"])
+    resid = tau_eff - rb_true - friction
+    d_lo, d_hi = jb.disturbance[:, 0], jb.disturbance[:, 1]
+    resid_margin = np.minimum(resid - d_lo, d_hi - resid)
+    # witness: true rigid body, clipped qdd; viscous, Coulomb (eq. 21), [d] as intervals
     need = tau_eff - rb_clip
     v_lo = np.minimum(jb.viscous[:, 0] * vm, jb.viscous[:, 1] * vm)
     v_hi = np.maximum(jb.viscous[:, 0] * vm, jb.viscous[:, 1] * vm)
@@ -801,99 +908,121 @@ def _self_checks(rm: RobotModel, pm_true: Any, d_true: Any, pq: Any, unit: str,
     sg_hi = np.where(vm - jb.band[:, 0] < 0, -1.0, 1.0)
     c_lo = np.where(sg_lo > 0, jb.coulomb[:, 0], -jb.coulomb[:, 1])
     c_hi = np.where(sg_hi < 0, -jb.coulomb[:, 0], jb.coulomb[:, 1])
-    allow_lo = v_lo + c_lo + jb.coulomb_extra[:, 0] + jb.disturbance[:, 0]
-    allow_hi = v_hi + c_hi + jb.coulomb_extra[:, 1] + jb.disturbance[:, 1]
-    cert = np.minimum(need - allow_lo, allow_hi - need)
-    d_lo, d_hi = jb.disturbance[:, 0], jb.disturbance[:, 1]
-    resid_margin = np.minimum(resid - d_lo, d_hi - resid)
-    band_ok = np.all(np.abs(vm - vt) < np.minimum(jb.band[:, 1], -jb.band[:, 0]))
-    f = free if np.any(free) else np.ones(t_n, dtype=bool)
+    cert = np.minimum(need - (v_lo + c_lo + jb.coulomb_extra[:, 0] + d_lo),
+                      (v_hi + c_hi + jb.coulomb_extra[:, 1] + d_hi) - need)
+    # settled samples: no joint inside its zero-velocity band within +-window
+    in_band = np.any((vm <= jb.band[:, 1]) & (vm >= jb.band[:, 0]), axis=1)
+    w = round(window / dt)
+    near = np.convolve(in_band.astype(np.float64), np.ones(2 * w + 1), mode="same") > 0.5
+    f = free
+    settled = f & ~near
+    abs_err = np.abs(at - a_des)
+    over = abs_err > np.maximum(np.abs(acc_lo), np.abs(acc_hi))
 
-    def per_joint(a: FloatArray, fn: Any) -> dict[str, float]:
-        vals = fn(a[f], axis=0)
+    def per_joint(a: FloatArray, mask: BoolArray,
+                  fn: Callable[[FloatArray], FloatArray]) -> dict[str, float | None]:
+        if not np.any(mask):
+            return {j: None for j in names}
+        vals = fn(a[mask])
         return {names[k]: float(vals[perm[k]]) for k in range(len(names))}
 
-    abs_err = np.abs(err)
-    over = abs_err > np.maximum(np.abs(acc_lo), np.abs(acc_hi))
-    outside = np.abs(vm) > np.minimum(jb.band[:, 1], -jb.band[:, 0])
-    err_out = np.where(outside, abs_err, 0.0)
-    worst = int(np.argmin(np.where(f[:, None], cert, np.inf)).item() // rm.n)
+    def amax(a: FloatArray) -> FloatArray:
+        return np.asarray(np.max(a, axis=0))
+
+    def amin(a: FloatArray) -> FloatArray:
+        return np.asarray(np.min(a, axis=0))
+
+    def p99(a: FloatArray) -> FloatArray:
+        return np.asarray(np.quantile(a, 0.99, axis=0))
+
+    cert_f = np.where(f[:, None], cert, np.inf)
+    worst = int(np.argmin(np.min(cert_f, axis=1))) if np.any(f) else -1
     checks: dict[str, Any] = {
-        "samples_checked": int(f.sum()),
-        "accel_error_max": per_joint(abs_err, np.max),
-        "accel_error_max_outside_band": per_joint(err_out, np.max),
-        "accel_error_p99": per_joint(abs_err, lambda a, axis: np.quantile(a, 0.99, axis=axis)),
+        "samples_free": int(f.sum()),
+        "samples_settled": int(settled.sum()),
+        "reversal_window_s": window,
         "accel_error_allowed": {names[k]: [float(acc_lo[perm[k]]), float(acc_hi[perm[k]])]
                                 for k in range(len(names))},
-        "accel_error_exceeded_samples": int(np.sum(over[f])),
-        "residual_max_abs": per_joint(np.abs(resid), np.max),
-        "residual_margin_min": per_joint(resid_margin, np.min),
-        "certificate_margin_min": per_joint(cert, np.min),
-        "certificate_worst_t_index": worst,
+        "accel_error_max_settled": per_joint(abs_err, settled, amax),
+        "accel_error_max": per_joint(abs_err, f, amax),
+        "accel_error_p99": per_joint(abs_err, f, p99),
+        "accel_error_exceeded_samples": int(np.sum(np.any(over & f[:, None], axis=1))),
+        "accel_error_exceeded_settled_samples": int(np.sum(np.any(over & settled[:, None],
+                                                                  axis=1))),
+        "residual_max_abs": per_joint(np.abs(resid), f, amax),
+        "residual_margin_min": per_joint(resid_margin, f, amin),
+        "certificate_margin_min": per_joint(cert, f, amin),
+        "certificate_worst_sample": worst,
         "velocity_noise_max": float(np.max(np.abs(vm - vt))),
-        "position_error_max": float(np.max(np.abs(qm - qt))),
-        "disturbance_max_abs": float(np.max(np.abs(dist))),
+        "disturbance_max_abs": per_joint(np.abs(dist), np.ones(t_n, dtype=bool), amax),
         "effort_noise_bound": ns.effort,
-        "saturated_samples": int(np.sum(np.any(sat[f], axis=1))),
-        "unit": unit,
+        "saturated_samples": int(np.sum(np.any(sat & f[:, None], axis=1))),
+        "units": {"accel": "rad/s^2", "residual, certificate, disturbance": "N·m",
+                  "velocity_noise": "rad/s", "effort_noise_bound": unit},
     }
+    band_half = np.minimum(jb.band[:, 1], -jb.band[:, 0])
     checks["ok"] = {
-        "accel_error": bool(not np.any(over[f])),
+        "accel_error_settled": bool(not np.any(over & settled[:, None])),
         "residual_inside_d": bool(np.all(resid_margin[f] > 0)),
         "certificate": bool(np.all(cert[f] > 0)),
-        "velocity_noise_inside_band": bool(band_ok),
+        "velocity_noise_inside_band": bool(np.all(np.abs(vm - vt) < band_half)),
         "no_saturation": checks["saturated_samples"] == 0,
     }
     return checks
 
 
 def _truth(cfg: Config, rm: RobotModel, tp: TrueParams, mode: str, seed: int,
-           duration: float, dt: float, unit: str, cs: ControllerSettings, ns: NoiseSettings,
+           t_log: FloatArray, dt: float, unit: str, cs: ControllerSettings, ns: NoiseSettings,
            width: FloatArray, dist_info: dict[str, Any], collisions: Sequence[Collision],
-           traj: Trajectory, checks: dict[str, Any], wall: float,
+           motion_info: dict[str, Any], checks: dict[str, Any], wall: float,
            recovery: float) -> dict[str, Any]:
-    perm = rm.perm
-    names = cfg.joints
-    joint_params: dict[str, Any] = {}
+    """The JSON-able ground truth of one simulated log."""
+    perm, names = rm.perm, cfg.joints
+    joints: dict[str, Any] = {}
     for k, j in enumerate(names):
-        m = perm[k]
-        joint_params[j] = {
+        m = int(perm[k])
+        joints[j] = {
             "rotor_inertia": tp.rotor_inertia[k], "viscous": tp.viscous[k],
             "coulomb": tp.coulomb[k], "coulomb_extra": tp.coulomb_extra[k],
             "torque_per_amp": None if tp.torque_per_amp is None else tp.torque_per_amp[k],
-            "friction_smoothing_width": float(width[m]),
-            "disturbance": {"offset": dist_info["offset"][m], "freq_hz": dist_info["freq_hz"][m],
-                            "amp": dist_info["amp"][m], "phase": dist_info["phase"][m]},
+            "coulomb_smoothing_width": float(width[m]),
+            "disturbance": {key: dist_info[key][m] for key in dist_info},
         }
-    bodies = {}
-    for b in tp.bodies:
-        box: BodyBox = next(x for x in rm.bodies if x.name == b.name)
-        bodies[b.name] = {"mass": b.mass, "com": list(b.com),
-                          "inertia": dict(zip(INERTIA_KEYS, b.inertia, strict=True)),
-                          "uncertain": box.uncertain}
-    t_log = np.arange(int(round(duration / dt))) * dt
+    uncertain = {b.name for b in rm.bodies if b.uncertain}
+    bodies = {b.name: {"mass": b.mass, "com": list(b.com),
+                       "inertia": dict(zip(INERTIA_KEYS, b.inertia, strict=True)),
+                       "uncertain": b.name in uncertain} for b in tp.bodies}
     colls = []
     for c in collisions:
         idx = np.flatnonzero((t_log >= c.t_start) & (t_log <= c.t_end))
         colls.append({"kind": c.kind, "t_start": c.t_start, "t_end": c.t_end,
                       "ramp": c.ramp if c.kind == "push" else None,
-                      "peak_torque": {j: c.torque[k] for k, j in enumerate(names)},
+                      "peak_torque": {j: float(c.torque[k]) for k, j in enumerate(names)},
                       "first_sample": int(idx[0]) if idx.size else None,
                       "last_sample": int(idx[-1]) if idx.size else None})
     return {
         "format": "iacli-simulation/1",
         "config": str(cfg.path), "urdf": cfg.urdf_info.name, "joints": list(names),
-        "unit": unit, "seed": seed, "duration": duration, "dt": dt, "samples": len(t_log),
-        "true_params": {"mode": mode, "bodies": bodies, "joints": joint_params},
+        "unit": unit, "seed": seed, "t0": float(t_log[0]), "duration": round(len(t_log) * dt, 9),
+        "dt": dt, "samples": len(t_log),
+        "true_params": {"mode": mode, "bodies": bodies, "joints": joints,
+                        "friction_model": "F_v qd + F_c1 s(qd / w) + F_c2, s(x) = 1.5 x - "
+                                          "0.5 x^3 clipped to [-1, 1]"},
         "controller": {**asdict(cs), "kp": cs.omega**2, "kd": 2 * cs.zeta * cs.omega,
-                       "law": "tau = RNEA_nom(q_m, qd_m, qdd_d + kp e + kd e_dot) + "
-                              "friction_nom(qd_d) - r (momentum observer); cmd = tau / "
-                              "torque_per_amp_nom, saturated; zero-order hold over dt",
-                       "integrator": f"RK4, {cs.substeps} substeps per period"},
+                       "law": "tau = RNEA_nom(q_m, qd_m, qdd_d + kp (q_d - q_m) + kd (qd_d - "
+                              "qd_m)) + friction_nom(qd_d) - r, r the momentum observer's "
+                              "estimate; cmd = tau / torque_per_amp_nom, saturated at the "
+                              "limits; held for dt"},
         "noise": {**asdict(ns), "position_error_bound": 0.5 * ns.position_resolution,
-                  "kind": "bounded: position rounded to the resolution; uniform velocity "
+                  "kind": "bounded: positions rounded to the resolution; uniform velocity "
                           "and effort noise"},
-        "motion": {"knots_t": [float(x) for x in _knots(traj)]},
+        "signals": {
+            "position": "true position rounded to noise.position_resolution",
+            "velocity": "true velocity + uniform noise in +-noise.velocity",
+            "effort": f"command ({unit}) held during [t_k, t_k + dt) + uniform noise in "
+                      f"+-noise.effort",
+            "desired_*": "the controller's reference at t_k"},
+        "motion": motion_info,
         "collisions": colls,
         "recovery_excluded_s": recovery,
         "checks": checks,
@@ -901,24 +1030,19 @@ def _truth(cfg: Config, rm: RobotModel, tp: TrueParams, mode: str, seed: int,
     }
 
 
-def _knots(traj: Trajectory) -> list[float]:
-    """Times where every joint is at rest (approximately: the waypoints at rest)."""
-    rest = np.all(np.abs(traj.qd) < 1e-12, axis=1)
-    edges = np.flatnonzero(np.diff(rest.astype(np.int8)) != 0)
-    return [float(traj.time[i]) for i in edges]
-
-
 # --------------------------------------------------------------------------- envelope check
 
 
 @dataclass(frozen=True)
 class EnvelopeCheck:
-    """The simulated log against the detector's envelope (no filtering).
+    """A simulated log against the detector's envelope (no filtering).
 
-    ``margin`` (T, n): ``min(effort - lower, upper - effort)`` in the log's unit (> 0
-    inside). ``free_margin_min`` per joint over the free-motion samples. ``exits``: per
-    collision, the first sample time at or after ``t_start`` where some joint is outside
-    (``None`` if never before ``t_end + recovery``), and ``delay`` = exit - t_start (s).
+    ``margin`` (T, n): ``min(effort - lower, upper - effort)`` in the log's unit (> 0:
+    inside). ``free_margin_min``: per joint, over the free-motion samples;
+    ``false_alarms``: free samples with some joint outside. ``exits``: per collision, the
+    first sample at or after ``t_start`` (up to ``t_end`` + recovery) with some joint
+    outside, ``delay`` = that time - ``t_start`` (s; ``None``: never), the joints outside
+    then, and the number of samples outside.
     """
 
     margin: FloatArray
@@ -930,8 +1054,8 @@ class EnvelopeCheck:
 
 def envelope_check(cfg: Config | RobotModel, result: SimResult, method: Method = "exact",
                    *, recovery: float | None = None) -> EnvelopeCheck:
-    """Compute the envelope of ``result.log`` as the detector does (measured q, qd; qdd in
-    ``desired + acceleration_error``) and measure false alarms and detection delays."""
+    """The envelope of ``result.log`` as the detector computes it (measured q, qd; qdd in
+    desired + ``acceleration_error``), false alarms and detection delays."""
     from iacli.dynamics.envelope import torque_envelope
 
     lg = result.log
@@ -940,22 +1064,19 @@ def envelope_check(cfg: Config | RobotModel, result: SimResult, method: Method =
                           (lg.desired_acceleration, lg.desired_acceleration), method=method,
                           unit=result.unit)
     margin = np.minimum(lg.effort - env.lower, env.upper - lg.effort)
-    free = result.free
-    names = result.joints
+    free, names = result.free, result.joints
     fm = margin[free].min(axis=0) if np.any(free) else np.full(len(names), np.nan)
     rec = result.truth["recovery_excluded_s"] if recovery is None else recovery
     exits = []
     for c in result.truth["collisions"]:
-        sel = (lg.t >= c["t_start"] - 1e-12) & (lg.t <= c["t_end"] + rec)
-        out = sel & np.any(margin < 0, axis=1)
-        idx = np.flatnonzero(out)
+        span = (lg.t >= c["t_start"] - 1e-12) & (lg.t <= c["t_end"] + rec)
+        idx = np.flatnonzero(span & np.any(margin < 0, axis=1))
         first = float(lg.t[idx[0]]) if idx.size else None
-        joints_out = ([names[j] for j in np.flatnonzero(margin[idx[0]] < 0)]
-                      if idx.size else [])
         exits.append({"kind": c["kind"], "t_start": c["t_start"], "t_end": c["t_end"],
                       "first_exit": first,
                       "delay": None if first is None else first - c["t_start"],
-                      "joints": joints_out,
+                      "joints": ([names[j] for j in np.flatnonzero(margin[idx[0]] < 0)]
+                                 if idx.size else []),
                       "samples_outside": int(idx.size)})
     return EnvelopeCheck(margin, {j: float(fm[k]) for k, j in enumerate(names)},
                          int(np.sum(np.any(margin[free] < 0, axis=1))), exits, method)

@@ -99,7 +99,7 @@ def detect(
                 sub = out / (stem if stems[stem] == 1 else f"{stem}.{stems[stem]}")
         prog = _Progress(p.name, not quiet)
         try:
-            result, data = run_and_report(det, p, config, sub, prog)
+            _, data = run_and_report(det, p, config, sub, prog)
         finally:
             prog.done()
         for w in data["warnings"]:

@@ -21,6 +21,7 @@ and event state carried over, so memory does not grow with the log.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import time
@@ -190,7 +191,7 @@ class Detector:
                               "delay_s": filt.delay_samples / fs}
             # restart the filter at interruptions: process the block in pieces
             cuts = [0, *np.flatnonzero(p.restart).tolist(), len(p.t)]
-            for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            for a, b in itertools.pairwise(cuts):
                 if b <= a:
                     continue
                 if p.restart[a]:
@@ -341,7 +342,7 @@ def _backward_diff(a: FloatArray, last: FloatArray | None, dt: FloatArray,
     prev = np.concatenate([(last if last is not None else np.full(a.shape[1], np.nan))[None],
                            a[:-1]], axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        d = (a - prev) / dt[:, None]
+        d = np.asarray((a - prev) / dt[:, None], dtype=np.float64)
     d[restart] = np.nan
     return d
 

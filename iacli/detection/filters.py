@@ -145,7 +145,7 @@ class BoundFilter:
         for s in range(0, t, step):
             e = min(t, s + step)
             seg = full[s:e + self.k - 1]
-            nfft = 1 << int(math.ceil(math.log2(seg.shape[0])))  # no wrap-around
+            nfft = 1 << math.ceil(math.log2(seg.shape[0]))  # no wrap-around
             hs, hsa = self._spectra(nfft)
             spec = np.fft.rfft(seg, nfft, axis=0)
             y_sig_mid = np.fft.irfft(spec[:, :2 * self.n] * hs[:, None], nfft, axis=0)

@@ -35,7 +35,7 @@ def sha256_path(path: Path) -> str:
         if path.is_dir():
             h.update(str(f.relative_to(path)).encode() + b"\0")
         with f.open("rb") as fh:
-            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+            while block := fh.read(1 << 20):
                 h.update(block)
     return h.hexdigest()
 
@@ -174,7 +174,7 @@ class McapReport:
         res = b.residual
         out = (b.excess > 0).astype(int)
         for k in range(len(b.t)):
-            ns = int(round(float(b.t[k]) * 1e9))
+            ns = round(float(b.t[k]) * 1e9)
             msg = {"t": float(b.t[k]), "joints": self.joints,
                    "signal": b.signal[k].tolist(), "lower": b.lower[k].tolist(),
                    "upper": b.upper[k].tolist(), "residual": res[k].tolist(),
@@ -185,7 +185,7 @@ class McapReport:
 
     def close(self, result: DetectionResult) -> None:
         for e in result.events:
-            ns = max(0, int(round(e.t_start * 1e9)))
+            ns = max(0, round(e.t_start * 1e9))
             peaks = ", ".join(f"{p.joint} {p.excess:.3g} {result.unit_label} "
                               f"({100 * p.relative:.0f} % of width)" for p in e.peaks.values())
             msg = {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9}, "level": 4,
@@ -193,7 +193,7 @@ class McapReport:
                    "name": "iacli.detect", "file": result.path, "line": 0}
             self.w.add_message(self.log_ch, log_time=ns, publish_time=ns,
                                data=json.dumps(msg).encode())
-        self.w.finish()
+        self.w.finish()  # type: ignore[no-untyped-call]
         self.f.commit()
 
 
@@ -381,8 +381,9 @@ def events_table(data: dict[str, Any]) -> str:
     lines = [head]
     skipped = sum(s["skipped"].values())
     if skipped or s["truncated"] or data["gaps"]:
-        lines.append(f"  skipped {skipped} ({', '.join(f'{k}: {v}' for k, v in s['skipped'].items()) or '-'}), "
-                     f"gaps {len(data['gaps'])}, truncated {'yes' if s['truncated'] else 'no'}")
+        why = ", ".join(f"{k}: {v}" for k, v in s["skipped"].items()) or "-"
+        lines.append(f"  skipped {skipped} ({why}), gaps {len(data['gaps'])}, "
+                     f"truncated {'yes' if s['truncated'] else 'no'}")
     if ev:
         lines.append(f"  {'#':>3} {'start [s]':>10} {'end [s]':>10}  {'peak':>10} "
                      f"{'of width':>8}  joints")

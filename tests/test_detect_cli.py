@@ -1,0 +1,139 @@
+"""``iacli detect`` end to end: exit codes, reports, bad input, several logs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_detect import _true_log
+from typer.testing import CliRunner
+
+from iacli import load_config
+from iacli.cli.main import app
+from iacli.dynamics.model import build_model
+from iacli.logs.write import write_log
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "lwa4p_detect.yaml"
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A free-motion and a collision log of one true robot (CSV and rosbag2 MCAP)."""
+    tmp = tmp_path_factory.mktemp("detect")
+    model = build_model(load_config(CONFIG))
+    joints = model.config.joints
+    free, _ = _true_log(model, 11, t_len=1500)
+    hit, _ = _true_log(model, 11, t_len=1500, hits=((2, 600, 625, 30.0),))
+    out = {"free": tmp / "free.csv", "hit": tmp / "hit.csv", "hit_mcap": tmp / "hit_mcap"}
+    write_log(out["free"], free, joints, "csv")
+    write_log(out["hit"], hit, joints, "csv")
+    write_log(out["hit_mcap"], hit, joints, "ros2-mcap")
+    return out
+
+
+def test_free_motion_exit_0(logs: dict[str, Path]) -> None:
+    res = runner.invoke(app, ["detect", str(CONFIG), str(logs["free"]), "--quiet"])
+    assert res.exit_code == 0, (res.stdout, res.stderr)
+    assert "no collision" in res.stdout
+
+
+def test_collision_exit_1_with_reports(logs: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "rep"
+    res = runner.invoke(app, ["detect", str(CONFIG), str(logs["hit"]), "--out", str(out),
+                              "--quiet"])
+    assert res.exit_code == 1, (res.stdout, res.stderr)
+    assert "COLLISION" in res.stdout and "arm_3_joint" in res.stdout
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["collision"] and len(rep["events"]) == 1
+    ev = rep["events"][0]
+    assert 1.2 <= ev["t_start"] <= 1.25 and "arm_3_joint" in ev["joints"]
+    assert rep["samples"]["processed"] == 1500
+    assert rep["acceleration_source"] == "desired_acceleration"
+    assert set(rep["inputs"]) == {"config", "urdf", "log"}
+    assert all(len(v["sha256"]) == 64 for v in rep["inputs"].values())
+    # envelope.csv: one row per sample, outside flags where the event is
+    lines = (out / "envelope.csv").read_text().splitlines()
+    header = lines[1].split(",")
+    assert header[:2] == ["sample", "t"] and "arm_3_joint/residual" in header
+    body = np.loadtxt(lines[2:], delimiter=",")
+    assert body.shape == (1500, 2 + 5 * 6)
+    flag = body[:, header.index("arm_3_joint/outside")]
+    assert 0 < flag.sum() <= ev["samples_outside"]
+    sig, lo, hi = (body[:, header.index(f"arm_1_joint/{k}")] for k in ("signal", "lower", "upper"))
+    assert np.all((lo <= sig) & (sig <= hi))
+    assert (out / "report.md").read_text().count(".png)") == 6
+    assert all((out / f"{j}.png").stat().st_size > 1000 for j in load_config(CONFIG).joints)
+    # report.mcap: envelope messages per sample and the event as foxglove.Log
+    from mcap.reader import make_reader
+
+    with (out / "report.mcap").open("rb") as fh:
+        reader = make_reader(fh)
+        counts: dict[str, int] = {}
+        for schema, channel, message in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/iacli/events":
+                assert schema.name == "foxglove.Log"
+                assert "collision" in json.loads(message.data)["message"]
+    assert counts == {"/iacli/envelope": 1500, "/iacli/events": 1}
+
+
+def test_same_result_from_mcap_and_json_format(logs: dict[str, Path]) -> None:
+    res = runner.invoke(app, ["detect", str(CONFIG), str(logs["hit_mcap"]), "--format", "json",
+                              "--quiet"])
+    assert res.exit_code == 1, (res.stdout, res.stderr)
+    rep = json.loads(res.stdout)
+    assert len(rep["events"]) == 1 and rep["format"]
+    csv_rep = json.loads(runner.invoke(app, ["detect", str(CONFIG), str(logs["hit"]),
+                                             "--format", "json", "--quiet"]).stdout)
+    assert rep["events"][0]["t_start"] == pytest.approx(csv_rep["events"][0]["t_start"])
+    assert rep["events"][0]["peak_excess"] == pytest.approx(csv_rep["events"][0]["peak_excess"],
+                                                            rel=1e-6)
+
+
+def test_several_logs_summary(logs: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "many"
+    res = runner.invoke(app, ["detect", str(CONFIG), str(logs["free"]), str(logs["hit"]),
+                              "--out", str(out), "--quiet"])
+    assert res.exit_code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert [x["collision"] for x in summary["logs"]] == [False, True]
+    assert (out / "free.csv" / "report.json").exists()
+    assert (out / "hit.csv" / "report.json").exists()
+
+
+@pytest.mark.parametrize("content, expect", [
+    (b"\x00\x01garbage\xff" * 50, "garbage.csv"),
+    (b"time,foo\n0,1\n", "arm_1_joint"),
+])
+def test_bad_logs_exit_2_one_line(tmp_path: Path, content: bytes, expect: str) -> None:
+    p = tmp_path / "garbage.csv"
+    p.write_bytes(content)
+    res = runner.invoke(app, ["detect", str(CONFIG), str(p), "--quiet"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("iacli: error: ") and expect in err[0]
+    assert "Traceback" not in res.stderr
+
+
+def test_missing_log_and_unknown_suffix(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["detect", str(CONFIG), str(tmp_path / "nope.bag")])
+    assert res.exit_code == 2 and "not found" in res.stderr
+    p = tmp_path / "log.txt"
+    p.write_text("x")
+    res = runner.invoke(app, ["detect", str(CONFIG), str(p)])
+    assert res.exit_code == 2 and "unknown log format" in res.stderr
+
+
+def test_real_process_exit_codes(logs: dict[str, Path]) -> None:
+    """The installed entry point's behaviour in a fresh interpreter (stdout/stderr split)."""
+    run = subprocess.run([sys.executable, "-m", "iacli", "detect", str(CONFIG),
+                          str(logs["hit"]), "--format", "json"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 1, run.stderr
+    assert json.loads(run.stdout)["collision"] is True

@@ -53,6 +53,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from pathlib import Path
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Literal
@@ -1080,3 +1081,122 @@ def envelope_check(cfg: Config | RobotModel, result: SimResult, method: Method =
                       "samples_outside": int(idx.size)})
     return EnvelopeCheck(margin, {j: float(fm[k]) for k, j in enumerate(names)},
                          int(np.sum(np.any(margin[free] < 0, axis=1))), exits, method)
+
+
+# --------------------------------------------------------------------------- sample sets
+
+#: File name suffix per log format (rosbag2 formats are directories ``<stem>_<fmt>``).
+SUFFIX = {"csv": ".csv", "ros1": ".bag", "mcap": ".mcap", "ros2-mcap": "", "ros2-sqlite3": ""}
+
+
+def default_collisions(cfg: Config, duration: float, t0: float = 0.0,
+                       torque: float = 25.0) -> list[Collision]:
+    """A short hit at 20 % of the log (70 ms half-sine) and a slow push over 60-80 % (0.25
+    ramps), on the middle two joints (joint 1 for a 1-DoF robot) with peak ``torque`` N·m
+    and opposite signs on the second joint (the paper's Fig. 8/9 set-up)."""
+    n = cfg.n
+    joints = [max(0, n // 2 - 1), n // 2] if n > 1 else [0]
+    hit = np.zeros(n)
+    push = np.zeros(n)
+    for k, j in enumerate(joints):
+        hit[j] = torque * (1.0 if k == 0 else 0.8)
+        push[j] = torque * (-1.0 if k == 0 else 0.8)
+    return [Collision("hit", t0 + 0.2 * duration, t0 + 0.2 * duration + 0.07,
+                      tuple(hit.tolist())),
+            Collision("push", t0 + 0.6 * duration, t0 + 0.8 * duration, tuple(push.tolist()),
+                      ramp=0.25)]
+
+
+def rounded(chunk: LogChunk, digits: int) -> LogChunk:
+    """The chunk with every value rounded to ``digits`` significant digits (so that every
+    format written from it carries the same numbers)."""
+    from iacli.logs.base import FIELDS
+
+    def rnd(a: FloatArray | None) -> FloatArray | None:
+        if a is None:
+            return None
+        return np.asarray(np.char.mod(f"%.{digits}g", np.asarray(a, np.float64))
+                          .astype(np.float64))
+
+    return replace(chunk, **{f: rnd(getattr(chunk, f)) for f in ("t", *FIELDS)})
+
+
+def _write_csv_compact(path: Path, chunk: LogChunk, joints: tuple[str, ...], digits: int,
+                       unit_note: str) -> None:
+    """:func:`iacli.logs.write.write_csv`'s layout with ``%.<digits>g`` numbers."""
+    import pandas as pd
+
+    from iacli.logs.base import FIELDS
+
+    cols: dict[str, FloatArray] = {"time": chunk.t}
+    for f in FIELDS:
+        arr = getattr(chunk, f)
+        if arr is not None:
+            for k, j in enumerate(joints):
+                cols[f"{j}/{f}"] = arr[:, k]
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        if unit_note:
+            fh.write(f"# unit_note: {unit_note}\n")
+        pd.DataFrame(cols).to_csv(fh, index=False, float_format=f"%.{digits}g",
+                                  lineterminator="\n")
+
+
+def write_sample_set(
+    cfg: Config, out: Path, logs: Sequence[tuple[str, Sequence[Collision]]], *,
+    formats: Sequence[str] = ("csv",), seed: int = 0, t0: float = 1.0,
+    duration: float = 10.0, true_params: ParamsMode | TrueParams = "random",
+    digits: int = 6, strict: bool = True, model: RobotModel | None = None,
+) -> dict[str, Any]:
+    """Simulate one robot (same parameters, motion and noise) per ``(stem, collisions)`` of
+    ``logs``, write each in ``formats`` into ``out`` (names ``stem`` + :data:`SUFFIX`) and
+    ``ground_truth.json``. Values are rounded to ``digits`` significant digits first; the
+    truth includes the envelope check of the written numbers (exact and IANEA: false
+    alarms, free-motion margins, detection delay per collision). Returns the truth document.
+    """
+    import json
+    import shutil
+
+    from iacli.logs.write import write_log
+
+    unknown = [f for f in formats if f not in SUFFIX]
+    if unknown:
+        raise SimulationError(f"unknown log format(s) {', '.join(unknown)} "
+                              f"(use {', '.join(SUFFIX)})")
+    rm = model if model is not None else build_model(cfg)
+    if isinstance(true_params, str):
+        true_params = draw_true_params(rm, true_params, rng=np.random.default_rng(seed))
+    out.mkdir(parents=True, exist_ok=True)
+    unit = cfg.detection.signal
+    note = ("effort is the motor current in A; joint torque = current x motors.torque_per_amp"
+            if unit == "current" else "effort is the joint torque in N·m")
+    docs: dict[str, Any] = {}
+    for stem, collisions in logs:
+        res = simulate(cfg, seed=seed, t0=t0, duration=duration, true_params=true_params,
+                       collisions=collisions, model=rm, strict=strict)
+        res = replace(res, log=rounded(res.log, digits))
+        files = []
+        for fmt in formats:
+            path = out / (f"{stem}{SUFFIX[fmt]}" if SUFFIX[fmt] else f"{stem}_{fmt}")
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
+            if fmt == "csv":
+                _write_csv_compact(path, res.log, cfg.joints, digits, note)
+            else:
+                write_log(path, res.log, cfg.joints, fmt, unit_note=note)
+            files.append(path.name)
+        truth = dict(res.truth)
+        truth.pop("wall_time_s", None)
+        checks = {}
+        for method in ("exact", "ianea"):
+            chk = envelope_check(rm, res, method)  # type: ignore[arg-type]
+            checks[method] = {"false_alarms": chk.false_alarms,
+                              "free_margin_min": chk.free_margin_min, "exits": chk.exits}
+        docs[stem] = {"files": files, "rounding": f"{digits} significant digits, every value",
+                      "envelope_check": checks, **truth}
+    doc = {"generator": "iacli.simulation.write_sample_set", "seed": seed, "t0": t0,
+           "logs": docs}
+    (out / "ground_truth.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n",
+                                           encoding="utf-8")
+    return doc

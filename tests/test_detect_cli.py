@@ -137,3 +137,31 @@ def test_real_process_exit_codes(logs: dict[str, Path]) -> None:
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 1, run.stderr
     assert json.loads(run.stdout)["collision"] is True
+
+
+def test_simulate_then_detect(tmp_path: Path) -> None:
+    """`iacli simulate` writes a free and a collision log with ground truth; `iacli detect`
+    finds no event in the first and both injected collisions in the second."""
+    out = tmp_path / "sim"
+    res = runner.invoke(app, ["simulate", str(CONFIG), "--out", str(out), "--duration", "4",
+                              "--seed", "5", "--formats", "csv,ros1"])
+    assert res.exit_code == 0, (res.stdout, res.stderr)
+    truth = json.loads((out / "ground_truth.json").read_text())
+    assert set(truth["logs"]) == {"free", "collision"}
+    spans = [(c["t_start"], c["t_end"]) for c in truth["logs"]["collision"]["collisions"]]
+    assert len(spans) == 2
+    free = runner.invoke(app, ["detect", str(CONFIG), str(out / "free.csv"), "--quiet"])
+    assert free.exit_code == 0, free.stdout
+    hit = runner.invoke(app, ["detect", str(CONFIG), str(out / "collision.bag"), "--format",
+                              "json", "--quiet"])
+    assert hit.exit_code == 1, hit.stdout
+    events = json.loads(hit.stdout)["events"]
+    for a, b in spans:
+        assert any(a <= e["t_start"] <= b + 0.3 for e in events), (a, b, events)
+    assert len(events) == 2
+
+
+def test_simulate_bad_params(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["simulate", str(CONFIG), "--out", str(tmp_path), "--params",
+                              "corner"])
+    assert res.exit_code == 2 and "--params" in res.stderr

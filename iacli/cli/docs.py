@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from iacli.cli.main import app
 
-COMMANDS: tuple[str, ...] = ("check", "bounds", "scale")
+COMMANDS: tuple[str, ...] = ("check", "bounds", "scale", "detect", "simulate")
 
 
 def render() -> str:
@@ -19,7 +19,8 @@ def render() -> str:
     parts = ["# iacli command line", "",
              "Generated from `--help` by `python -m iacli.cli.docs > docs/cli.md`; "
              "do not edit by hand.", "",
-             "Exit codes: 0 success, 2 bad input (one line on stderr: "
+             "Exit codes: 0 success, 1 infeasible at any speed (`scale`) or collision "
+             "detected (`detect`), 2 bad input (one line on stderr: "
              "`iacli: error: FILE: key or column: what is wrong`).", ""]
     for args, title in [((), "iacli"), *(((c,), f"iacli {c}") for c in COMMANDS)]:
         result = runner.invoke(app, [*args, "--help"], prog_name="iacli",

@@ -53,9 +53,9 @@ from __future__ import annotations
 import logging
 import math
 import time
-from pathlib import Path
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -1118,7 +1118,8 @@ def rounded(chunk: LogChunk, digits: int) -> LogChunk:
         return np.asarray(np.char.mod(f"%.{digits}g", np.asarray(a, np.float64))
                           .astype(np.float64))
 
-    return replace(chunk, **{f: rnd(getattr(chunk, f)) for f in ("t", *FIELDS)})
+    values: dict[str, Any] = {f: rnd(getattr(chunk, f)) for f in ("t", *FIELDS)}
+    return replace(chunk, **values)
 
 
 def _write_csv_compact(path: Path, chunk: LogChunk, joints: tuple[str, ...], digits: int,
@@ -1190,7 +1191,7 @@ def write_sample_set(
         truth.pop("wall_time_s", None)
         checks = {}
         for method in ("exact", "ianea"):
-            chk = envelope_check(rm, res, method)  # type: ignore[arg-type]
+            chk = envelope_check(rm, res, method)
             checks[method] = {"false_alarms": chk.false_alarms,
                               "free_margin_min": chk.free_margin_min, "exits": chk.exits}
         docs[stem] = {"files": files, "rounding": f"{digits} significant digits, every value",

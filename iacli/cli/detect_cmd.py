@@ -161,7 +161,7 @@ def simulate(
                                                                         torque))],
                            formats=fmts, seed=seed, t0=t0, duration=duration,
                            true_params=params)  # type: ignore[arg-type]
-    for stem, entry in doc["logs"].items():
+    for entry in doc["logs"].values():
         exits = entry["envelope_check"]["exact"]["exits"]
         det = ", ".join(f"{e['kind']} at {e['t_start']:.3f} s: "
                         + ("not visible" if e["delay"] is None else

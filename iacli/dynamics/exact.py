@@ -408,11 +408,15 @@ def _mass_channels(model: RobotModel, poses: tuple[list[FloatArray], list[FloatA
                 rest_abs[cj, idx] += mag[:, aj]
         for bi in unc:
             body = bodies[bi]
-            prod = rg.inertia_products(w, v)
-            prod_abs = rg.inertia_products(w, v, absolute=True)
-            yl = np.einsum("ijqt,qp->ijpt", prod, body.tmat)
-            weight = np.abs(body.tmat) @ pi_absmax(body)
-            mag = np.einsum("ijqt,q->ijt", prod_abs, weight)
+            # the axes in the body's own frame L (rot/pos: L in the joint frame), so the
+            # products are directly the coefficients of its link-frame parameters
+            rt = body.rot.T
+            wl = np.einsum("ck,akt->act", rt, w)
+            vo = v + rg.cross(w.transpose(1, 0, 2), body.pos[:, None, None]).transpose(1, 0, 2)
+            vl = np.einsum("ck,akt->act", rt, vo)
+            yl = rg.inertia_products(wl, vl)
+            mag = np.einsum("ijqt,q->ijt", rg.inertia_products(wl, vl, absolute=True),
+                            pi_absmax(body))
             for aj, cj in sel:
                 ys[bi][cj, idx] = yl[:, aj]
                 rest_abs[cj, idx] += mag[:, aj]

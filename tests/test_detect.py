@@ -118,7 +118,7 @@ def test_collisions_detected_with_delay() -> None:
         delay = ev.t_start - a * DT
         assert 0 <= delay < 0.05, delay
         assert ev.t_end <= b * DT + 0.2
-        assert ev.peak_relative > 0.1
+        assert ev.max_relative > 0.1 and ev.peak.relative > 0
 
 
 def test_measured_acceleration_source_and_noise_estimate() -> None:
@@ -159,3 +159,99 @@ def test_jobs_give_identical_results() -> None:
     two = Detector(model, "exact", jobs=2, chunk=300).run(MemoryLog(chunk))
     assert [e.as_dict() for e in one.events] == [e.as_dict() for e in two.events]
     assert one.width_mean == two.width_mean
+
+
+class _Collect:
+    """A block sink keeping everything (for comparing runs)."""
+
+    def __init__(self) -> None:
+        self.blocks: list[Any] = []
+
+    def push(self, b: Any) -> None:
+        self.blocks.append(b)
+
+    def array(self, name: str) -> np.ndarray:
+        return np.concatenate([getattr(b, name) for b in self.blocks])
+
+
+def _close(a: Any, b: Any) -> bool:
+    """Equal structure; floats equal to 1e-8 (relative and absolute)."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(map(_close, a, b))
+    if isinstance(a, float):
+        return bool(np.isclose(a, b, rtol=1e-8, atol=1e-8))
+    return bool(a == b)
+
+
+def _run(model: RobotModel, chunk: LogChunk, size: int) -> tuple[Any, _Collect]:
+    sink = _Collect()
+    res = Detector(model, "exact", chunk=size).run(MemoryLog(chunk), (sink,))
+    return res, sink
+
+
+@pytest.mark.parametrize("case", ["desired_late", "effort_nan_at_chunk_end", "merge_gap_0"])
+def test_streaming_does_not_depend_on_chunking(case: str) -> None:
+    """Review findings: the acceleration source, restarts after a skipped sample and event
+    merging must not depend on where the stream is cut."""
+    cfg = _cfg(signal="current", merge_gap=0.0 if case == "merge_gap_0" else 0.05)
+    model = build_model(cfg)
+    chunk, _ = _true_log(model, 12, t_len=1400, hits=((2, 500, 700, 30.0),))
+    if case == "desired_late":
+        acc = chunk.desired_acceleration.copy()
+        acc[:300] = np.nan
+        chunk = dataclasses.replace(chunk, desired_acceleration=acc)
+    elif case == "effort_nan_at_chunk_end":
+        eff = chunk.effort.copy()
+        eff[299, 1] = np.nan
+        chunk = dataclasses.replace(chunk, effort=eff)
+    one, s1 = _run(model, chunk, 5000)
+    many, s2 = _run(model, chunk, 300)
+    assert one.acceleration_source == many.acceleration_source == "desired_acceleration"
+    assert one.skipped == many.skipped
+    # identical events up to the block-dependent rounding margin (1e-9 relative)
+    assert _close([e.as_dict() for e in one.events], [e.as_dict() for e in many.events])
+    assert len(one.events) == 1
+    np.testing.assert_allclose(s1.array("signal"), s2.array("signal"), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s1.array("upper"), s2.array("upper"), rtol=0, atol=1e-8)
+
+
+def test_glitch_sample_is_dropped_and_does_not_blind_the_detector() -> None:
+    """An absurd velocity (non-finite envelope) is skipped and reported; the collision
+    before it is still found."""
+    cfg = _cfg(signal="current")
+    model = build_model(cfg)
+    chunk, _ = _true_log(model, 13, t_len=1500, hits=((2, 400, 430, 30.0),))
+    vel = chunk.velocity.copy()
+    vel[1000, 0] = 1e200
+    res = Detector(model, "exact").run(MemoryLog(dataclasses.replace(chunk, velocity=vel)))
+    assert res.skipped.get("non-finite envelope") == 1
+    assert len(res.events) == 1 and res.events[0].first < 440
+
+
+def test_non_increasing_time_is_dropped() -> None:
+    cfg = _cfg(signal="current")
+    model = build_model(cfg)
+    chunk, _ = _true_log(model, 14, t_len=600)
+    t = chunk.t.copy()
+    t[300] = t[299]          # duplicate
+    t[400] = t[100]          # backwards
+    res = Detector(model, "exact").run(MemoryLog(dataclasses.replace(chunk, t=t)))
+    assert res.skipped.get("non-increasing time") == 2
+    assert res.events == []
+
+
+def test_filter_design_is_checked() -> None:
+    """High orders at low cutoffs are designed as second-order sections (stable, DC gain
+    1); a response that cannot decay in the tap budget is refused (exit 2 at the CLI)."""
+    from iacli.detection.filters import impulse_response
+    from iacli.errors import IacliError
+
+    for spec in (FilterSpec("butterworth", 8, 1.0, None), FilterSpec("lowpass", 8, 0.5, None)):
+        h = impulse_response(spec, 500.0)
+        assert np.all(np.isfinite(h)) and abs(h.sum() - 1) < 1e-9
+    with pytest.raises(IacliError, match="does not decay"):
+        impulse_response(FilterSpec("lowpass", 1, 0.01, None), 500.0)
+    with pytest.raises(IacliError, match="Nyquist"):
+        impulse_response(FilterSpec("lowpass", 1, 300.0, None), 500.0)

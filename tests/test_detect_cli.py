@@ -165,3 +165,27 @@ def test_simulate_bad_params(tmp_path: Path) -> None:
     res = runner.invoke(app, ["simulate", str(CONFIG), "--out", str(tmp_path), "--params",
                               "corner"])
     assert res.exit_code == 2 and "--params" in res.stderr
+
+
+@pytest.mark.parametrize("text, expect", [
+    ("time," + ",".join(f"arm_{k}_joint/{f}" for k in range(1, 7)
+                        for f in ("position", "velocity", "effort")) + "\n", "no usable samples"),
+    ("time," + ",".join(f"arm_{k}_joint/{f}" for k in range(1, 7)
+                        for f in ("position", "velocity", "effort")) + "\n"
+     + "1.0," + ",".join(["0.1"] * 18) + "\n", "no derivative"),
+])
+def test_degenerate_logs_exit_2(tmp_path: Path, text: str, expect: str) -> None:
+    p = tmp_path / "tiny.csv"
+    p.write_text(text)
+    res = runner.invoke(app, ["detect", str(CONFIG), str(p), "--quiet"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    assert expect in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_unwritable_out_exit_2(logs: dict[str, Path], tmp_path: Path) -> None:
+    f = tmp_path / "file"
+    f.write_text("x")
+    res = runner.invoke(app, ["detect", str(CONFIG), str(logs["free"]), "--out",
+                              str(f / "sub"), "--quiet"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr

@@ -77,7 +77,12 @@ def detect(
     from iacli.detection.detector import Detector
     from iacli.dynamics.model import build_model
     from iacli.errors import ConfigError
-    from iacli.reports.detect_report import events_table, run_and_report, write_json
+    from iacli.reports.detect_report import (
+        events_table,
+        json_safe,
+        run_and_report,
+        write_json,
+    )
 
     cfg = load_config(config)
     if out is not None and out.exists() and not out.is_dir():
@@ -87,16 +92,19 @@ def detect(
             raise ConfigError(f"{p}: log not found")
     det = Detector(build_model(cfg), method.value, jobs)
     reports: list[dict[str, Any]] = []
-    stems: dict[str, int] = {}
+    used: set[str] = set()
     for p in logs:
         sub = None
         if out is not None:
             if len(logs) == 1:
                 sub = out
             else:
-                stem = p.name
-                stems[stem] = stems.get(stem, 0) + 1
-                sub = out / (stem if stems[stem] == 1 else f"{stem}.{stems[stem]}")
+                name, k = p.name, 1
+                while name in used:
+                    k += 1
+                    name = f"{p.name}.{k}"
+                used.add(name)
+                sub = out / name
         prog = _Progress(p.name, not quiet)
         try:
             _, data = run_and_report(det, p, config, sub, prog)
@@ -112,8 +120,9 @@ def detect(
                "logs": [{"log": r["log"], "collision": r["collision"],
                          "events": len(r["events"])} for r in reports]}
     if fmt is OutputFormat.json:
-        typer.echo(json.dumps(reports[0] if len(reports) == 1 else
-                              {**summary, "reports": reports}, indent=2))
+        typer.echo(json.dumps(json_safe(reports[0] if len(reports) == 1 else
+                                        {**summary, "reports": reports}), indent=2,
+                              allow_nan=False))
     if out is not None and len(logs) > 1:
         write_json(out / "summary.json", summary)
     if collision:

@@ -35,8 +35,13 @@ def fail(message: str) -> typer.Exit:
     return typer.Exit(EXIT_BAD_INPUT)
 
 
+EXIT_INTERNAL = 3
+
+
 def handle_errors(func: F) -> F:
-    """Map :class:`IacliError` to one line on stderr and exit code 2 (no traceback)."""
+    """Map :class:`IacliError` and OS errors (unwritable output, ...) to one line on stderr
+    and exit code 2; an unexpected exception to one line and exit code 3 (never 1, which
+    means "infeasible" or "collision"; ``-v`` shows its traceback)."""
 
     @wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -44,6 +49,17 @@ def handle_errors(func: F) -> F:
             return func(*args, **kwargs)
         except IacliError as exc:
             raise fail(str(exc)) from None
+        except OSError as exc:
+            where = f"{exc.filename}: " if exc.filename else ""
+            raise fail(f"{where}{exc.strerror or exc}") from None
+        except (typer.Exit, typer.Abort, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            if logging.getLogger().isEnabledFor(logging.INFO):
+                logging.getLogger("iacli").exception("internal error")
+            typer.echo(f"iacli: internal error: {type(exc).__name__}: {exc} (a bug: please "
+                       "report it; -v shows the traceback)", err=True)
+            raise typer.Exit(EXIT_INTERNAL) from None
 
     return wrapper  # type: ignore[return-value]
 

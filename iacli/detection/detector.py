@@ -40,7 +40,7 @@ from iacli.detection.events import Event, EventBuilder
 from iacli.detection.filters import BoundFilter, impulse_response
 from iacli.dynamics.envelope import torque_envelope
 from iacli.dynamics.model import RobotModel, build_model
-from iacli.errors import IacliError
+from iacli.errors import LogError
 from iacli.logs.base import LogChunk, LogReader, LogReport, LogSpec
 
 log = logging.getLogger(__name__)
@@ -114,7 +114,8 @@ def _worker_init(cfg: Config) -> None:
 
 def _envelope_job(args: tuple[Any, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
     q, qd, qdd, method, unit = args
-    env = torque_envelope(_WORKER["model"], q, qd, (qdd, qdd), method=method, unit=unit)
+    with np.errstate(all="ignore"):     # non-finite rows are dropped by the caller
+        env = torque_envelope(_WORKER["model"], q, qd, (qdd, qdd), method=method, unit=unit)
     return env.lower, env.upper, env.nominal
 
 
@@ -148,6 +149,10 @@ class Detector:
         self.jobs = max(1, jobs)
         self.chunk = chunk
         self.unit = self.spec.signal
+        vel = self.cfg.limits.velocity
+        # a measured speed 10x above the limit is a glitch, not the robot
+        self._vmax = (None if vel is None else
+                      10.0 * np.array([max(abs(iv.lo), abs(iv.hi)) for iv in vel]))
 
     # ------------------------------------------------------------------ public
 
@@ -172,17 +177,38 @@ class Detector:
         def envelope(p: _Prepared) -> Future[Any] | tuple[Any, ...]:
             if pool is not None:
                 return pool.submit(_envelope_job, (p.q, p.qd, p.qdd, self.method, self.unit))
-            env = torque_envelope(self.model, p.q, p.qd, (p.qdd, p.qdd),
-                                  method=self.method,  # type: ignore[arg-type]
-                                  unit=self.unit)  # type: ignore[arg-type]
+            with np.errstate(all="ignore"):     # non-finite rows are dropped below
+                env = torque_envelope(self.model, p.q, p.qd, (p.qdd, p.qdd),
+                                      method=self.method,  # type: ignore[arg-type]
+                                      unit=self.unit)  # type: ignore[arg-type]
             return env.lower, env.upper, env.nominal
 
         def finish_one() -> None:
             nonlocal filt, nom_filt, first_t, last_t
             p, fut = pending.popleft()
             lower, upper, nominal = fut.result() if isinstance(fut, Future) else fut
+            finite = (np.isfinite(lower).all(axis=1) & np.isfinite(upper).all(axis=1)
+                      & np.isfinite(nominal).all(axis=1))
+            if not finite.all():
+                # e.g. an absurd measured velocity: drop, restart the filter after it
+                self._skip(state, res, "non-finite envelope", ~finite, p.t, p.index)
+                restart = p.restart | np.concatenate([[False], ~finite[:-1]])
+                keep = np.flatnonzero(finite)
+                lower, upper, nominal = lower[keep], upper[keep], nominal[keep]
+                p = _Prepared(p.t[keep], p.index[keep], p.q[keep], p.qd[keep], p.qdd[keep],
+                              p.effort[keep], restart[keep])
+                if not finite[-1]:
+                    state.pending_filter_restart = True
+                if p.t.size == 0:
+                    return
+            if state.pending_filter_restart:
+                p.restart[0] = True
+                state.pending_filter_restart = False
             if filt is None or nom_filt is None:
-                fs = state.rate()
+                try:
+                    fs = state.rate()
+                except LogError as err:
+                    raise LogError(f"{res.path}: {err}") from None
                 h = impulse_response(self.spec.filter, fs)
                 filt = BoundFilter(h, n)
                 nom_filt = BoundFilter(h, n)
@@ -200,8 +226,8 @@ class Detector:
                 sl = slice(a, b)
                 xs, lo_f, hi_f = filt.push(p.effort[sl], lower[sl], upper[sl])
                 c0, _, _ = nom_filt.push(nominal[sl], nominal[sl], nominal[sl])
-                exc = builder.push(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0)
-                blk = DetectedBlock(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0, exc)
+                excess = builder.push(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0)
+                blk = DetectedBlock(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0, excess)
                 for s in sinks:
                     s.push(blk)
                 w = hi_f - lo_f
@@ -227,6 +253,9 @@ class Detector:
         finally:
             if pool is not None:
                 pool.shutdown(cancel_futures=True)
+        if res.samples == 0:
+            raise LogError(f"{res.path}: no usable samples (read {reader.report.samples}; "
+                           f"skipped: {_fmt_skips(reader.report.skipped) or 'none'})")
         res.events = builder.finish()
         res.acceleration_source = state.source or "none"
         res.interruptions = state.interruptions
@@ -264,6 +293,20 @@ class Detector:
         index = (np.asarray(chunk.index, np.int64) if chunk.index is not None
                  else np.arange(st.count, st.count + t.size, dtype=np.int64))
         st.count += t.size
+        arrays = {f: getattr(chunk, f) for f in ("position", "velocity", "effort",
+                                                  "desired_velocity", "desired_acceleration")}
+        # time must increase (readers guarantee it; in-memory logs may not)
+        last = -math.inf if math.isnan(st.last_t) else st.last_t
+        before = np.maximum.accumulate(np.concatenate([[last], t]))[:-1]
+        forward = t > before
+        if not forward.all():
+            bad = ~forward
+            self._skip(st, res, "non-increasing time", bad, t, index)
+            t, index = t[forward], index[forward]
+            arrays = {k: (None if v is None else np.asarray(v)[forward])
+                      for k, v in arrays.items()}
+            if t.size == 0:
+                return None
         st.observe_rate(t)
         max_step = self.spec.max_step or self.spec.gap_factor * st.median_step()
         prev_t = np.concatenate([[st.last_t], t[:-1]])
@@ -272,10 +315,11 @@ class Detector:
         for k in np.flatnonzero(restart):
             if not math.isnan(prev_t[k]):
                 st.interruptions.append((float(prev_t[k]), float(t[k])))
+        restart[0] |= st.pending_restart
         st.last_t = float(t[-1])
 
-        q = np.asarray(chunk.position, float)
-        qd = np.asarray(chunk.velocity, float)
+        q = np.asarray(arrays["position"], float)
+        qd = np.asarray(arrays["velocity"], float)
         # velocity: measured, else backward difference of positions
         if np.isnan(qd).any():
             dq = _backward_diff(q, st.last_q, dt, restart)
@@ -283,28 +327,33 @@ class Detector:
         st.last_q = q[-1].copy()
         src = self._source(chunk, st, res.path)
         if src == "desired_acceleration":
-            assert chunk.desired_acceleration is not None
-            qdd = np.asarray(chunk.desired_acceleration, float)
+            qdd = np.asarray(arrays["desired_acceleration"], float)
         else:
-            base = (np.asarray(chunk.desired_velocity, float) if src == "desired_velocity"
-                    and chunk.desired_velocity is not None else qd)
+            dv = arrays["desired_velocity"]
+            base = np.asarray(dv, float) if src == "desired_velocity" and dv is not None else qd
             qdd = _backward_diff(base, st.last_v, dt, restart)
             st.note_noise(base, dt, restart)
             st.last_v = base[-1].copy()
-        st.last_qd = qd[-1].copy()
-        effort = np.asarray(chunk.effort, float)
-        ok = (np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1)
-              & np.isfinite(qdd).all(axis=1) & np.isfinite(effort).all(axis=1))
+        effort = np.asarray(arrays["effort"], float)
+        bad_state = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
+        bad_qdd = ~np.isfinite(qdd).all(axis=1) & ~bad_state
+        bad_effort = ~np.isfinite(effort).all(axis=1) & ~bad_state & ~bad_qdd
+        bad_speed = np.zeros(t.size, dtype=bool)
+        if self._vmax is not None:
+            bad_speed = (np.abs(np.nan_to_num(qd)) > self._vmax).any(axis=1)
+            bad_speed &= ~(bad_state | bad_qdd | bad_effort)
+        why_qdd = ("no desired acceleration" if src.startswith("desired")
+                   else "no derivative (first sample of a segment)")
+        for why, mask in (("non-finite position or velocity", bad_state), (why_qdd, bad_qdd),
+                          ("non-finite effort", bad_effort),
+                          ("velocity above 10x limits.velocity", bad_speed)):
+            if mask.any():
+                self._skip(st, res, why, mask, t, index)
+        ok = ~(bad_state | bad_qdd | bad_effort | bad_speed)
+        st.pending_restart = not bool(ok[-1])
         if not ok.all():
-            bad = ~ok
-            why = ("no desired acceleration" if src.startswith("desired") else
-                   "no derivative (first sample of a segment)")
-            st.skip(why, int(bad.sum()))
-            res.log.skip(f"detector: {why}", int(bad.sum()),
-                         (float(t[bad][0]), int(index[bad][0])))
             # the sample after a skipped one restarts the filter
-            nxt = np.concatenate([[False], bad[:-1]])
-            restart = restart | nxt
+            restart = restart | np.concatenate([[False], ~ok[:-1]])
             keep = np.flatnonzero(ok)
             if keep.size == 0:
                 return None
@@ -312,17 +361,25 @@ class Detector:
                                                                         effort, restart))
         return _Prepared(t, index, q, qd, qdd, effort, restart)
 
+    @staticmethod
+    def _skip(st: _StreamState, res: DetectionResult, why: str, mask: NDArray[np.bool_],
+              t: FloatArray, index: NDArray[np.int64]) -> None:
+        count = int(mask.sum())
+        st.skip(why, count)
+        first = int(np.argmax(mask))
+        res.log.skip(f"detector: {why}", count, (float(t[first]), int(index[first])))
+
     def _source(self, chunk: LogChunk, st: _StreamState, path: str) -> str:
+        """The acceleration source, fixed for the stream from what the log carries at all
+        (desired arrays present), not from the first chunk's values."""
         if st.source is not None:
             return st.source
         mode = self.spec.acceleration
-        has_acc = (chunk.desired_acceleration is not None
-                   and bool(np.isfinite(chunk.desired_acceleration).any()))
-        has_vel = (chunk.desired_velocity is not None
-                   and bool(np.isfinite(chunk.desired_velocity).any()))
+        has_acc = chunk.desired_acceleration is not None
+        has_vel = chunk.desired_velocity is not None
         if mode == "desired" and not (has_acc or has_vel):
-            raise IacliError(f"{path}: detection.acceleration is desired, but the log has no "
-                             "desired acceleration or velocity (controller state)")
+            raise LogError(f"{path}: detection.acceleration is desired, but the log has no "
+                           "desired acceleration or velocity (controller state)")
         if mode == "measured":
             st.source = "measured_velocity"
         elif has_acc:
@@ -333,6 +390,10 @@ class Detector:
             st.source = "measured_velocity"
         log.info("acceleration source: %s", st.source)
         return st.source
+
+
+def _fmt_skips(skipped: dict[str, int]) -> str:
+    return ", ".join(f"{k} {v}" for k, v in skipped.items())
 
 
 def _backward_diff(a: FloatArray, last: FloatArray | None, dt: FloatArray,
@@ -358,6 +419,8 @@ class _StreamState:
         self.last_qd: FloatArray | None = None
         self.last_v: FloatArray | None = None
         self.source: str | None = None
+        self.pending_restart = False
+        self.pending_filter_restart = False
         self.steps: list[float] = []
         self.interruptions: list[tuple[float, float]] = []
         self.skipped: dict[str, int] = {}
@@ -372,7 +435,10 @@ class _StreamState:
 
     def rate(self) -> float:
         m = self.median_step()
-        return 1.0 / m if math.isfinite(m) and m > 0 else 1.0
+        if not (math.isfinite(m) and m > 0):
+            raise LogError("the log needs at least 2 samples with increasing time to set "
+                           "the filter's sample rate")
+        return 1.0 / m
 
     def skip(self, why: str, count: int) -> None:
         self.skipped[why] = self.skipped.get(why, 0) + count
@@ -383,6 +449,9 @@ class _StreamState:
         d2 = np.diff(v, 2, axis=0)
         step = np.median(dt[np.isfinite(dt) & ~restart]) if np.any(~restart) else math.nan
         if not math.isfinite(step) or step <= 0:
+            return
+        d2 = d2[np.isfinite(d2).all(axis=1)]
+        if d2.shape[0] < 4:
             return
         mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
         # white velocity noise s: second difference has std sqrt(6) s, the backward

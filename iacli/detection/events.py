@@ -37,7 +37,7 @@ class JointPeak:
 @dataclass
 class Event:
     """One detected collision: ``t_start``/``t_end`` s, ``first``/``last`` sample numbers of
-    the first and last samples outside, ``peaks`` per joint (order of first violation)."""
+    the first and last samples outside, ``peaks`` per joint involved."""
 
     t_start: float
     t_end: float
@@ -51,11 +51,17 @@ class Event:
         return tuple(self.peaks)
 
     @property
-    def peak_excess(self) -> float:
-        return max(p.excess for p in self.peaks.values())
+    def peak(self) -> JointPeak:
+        """The joint peak with the largest excess."""
+        return max(self.peaks.values(), key=lambda p: p.excess)
 
     @property
-    def peak_relative(self) -> float:
+    def peak_excess(self) -> float:
+        return self.peak.excess
+
+    @property
+    def max_relative(self) -> float:
+        """The largest excess relative to the envelope width, over the joints."""
         return max(p.relative for p in self.peaks.values())
 
     def as_dict(self) -> dict[str, object]:
@@ -63,7 +69,8 @@ class Event:
             "t_start": self.t_start, "t_end": self.t_end, "duration": self.t_end - self.t_start,
             "first_sample": self.first, "last_sample": self.last,
             "samples_outside": self.samples_outside, "joints": list(self.joints),
-            "peak_excess": self.peak_excess, "peak_relative": self.peak_relative,
+            "peak_joint": self.peak.joint, "peak_excess": self.peak.excess,
+            "peak_relative": self.peak.relative, "max_relative": self.max_relative,
             "peaks": [vars(p) for p in self.peaks.values()],
         }
 
@@ -95,7 +102,8 @@ class EventBuilder:
         for a, b in zip(starts, ends, strict=True):
             i0, i1 = int(out[a]), int(out[b])
             ev = self._open
-            if ev is None or t[i0] - ev.t_end > self.merge_gap:
+            adjacent = ev is not None and int(index[i0]) == ev.last + 1
+            if ev is None or (t[i0] - ev.t_end > self.merge_gap and not adjacent):
                 if ev is not None:
                     self.events.append(ev)
                 ev = self._open = Event(float(t[i0]), float(t[i1]), int(index[i0]),
@@ -113,7 +121,7 @@ class EventBuilder:
                 bound = upper[k, j] if is_above else lower[k, j]
                 ev.peaks[name] = JointPeak(
                     name, float(t[k]), int(index[k]), float(excess[k, j]),
-                    float(excess[k, j] / width[k, j]) if width[k, j] > 0 else float("inf"),
+                    float(excess[k, j] / width[k, j]) if width[k, j] > 0 else 1e300,
                     "above" if is_above else "below", float(x[k, j] - c0[k, j]),
                     float(bound - c0[k, j]))
         return excess

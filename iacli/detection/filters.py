@@ -17,10 +17,11 @@ The state starts (and restarts after an interruption of the stream) as if the fi
 sample's values had been held forever: history padded with them (the signal, ``m`` and
 ``r`` alike, so containment holds from the first sample on).
 
-Convolution runs by FFT in blocks; its rounding error is covered by a margin of
-``FFT_MARGIN * sum|h| * max|input|`` over the block (``FFT_MARGIN`` = 1e-9, over 1e3 times
-the Higham-style bound ``c log2(N) u sqrt(N) ||h||_1 max|x|`` for the block sizes used,
-and checked in the tests against exact rational convolution).
+Convolution runs by FFT in blocks (``max(2048, 4 K)`` outputs each); its rounding error is
+covered per block and joint by a margin of ``FFT_MARGIN * sum|h| * max|input|`` over that
+block's inputs (``FFT_MARGIN`` = 1e-9: about 100 times a Higham-style bound
+``c log2(N) u sqrt(N) ||h||_1 max|x|`` at the largest FFT size, and ~1e6 times the error
+measured against exact rational convolution in the tests).
 """
 
 from __future__ import annotations
@@ -54,32 +55,45 @@ def impulse_response(spec: FilterSpec, fs: float) -> FloatArray:
     if fc >= 0.5 * fs:
         raise IacliError(f"detection.filter.cutoff_hz: {fc:g} Hz is not below the Nyquist "
                          f"frequency of the log ({0.5 * fs:g} Hz)")
+    n = int(min(MAX_TAPS, max(64, 60 * (fs / fc) * spec.order)))
     if spec.kind == "lowpass":
+        # cascade of first-order sections: convolve their (stable, closed-form) responses
         a = math.exp(-2.0 * math.pi * fc / fs)
-        b_coef, a_coef = np.array([1.0 - a]), np.array([1.0, -a])
+        first = np.asarray((1.0 - a) * a ** np.arange(n), dtype=np.float64)
+        h = first
         for _ in range(spec.order - 1):
-            b_coef = np.convolve(b_coef, [1.0 - a])
-            a_coef = np.convolve(a_coef, [1.0, -a])
+            h = np.asarray(np.convolve(h, first)[:n], dtype=np.float64)
     elif spec.kind == "butterworth":
-        from scipy.signal import butter
+        from scipy.signal import butter, sosfilt
 
-        b_coef, a_coef = butter(spec.order, fc, btype="low", fs=fs)
+        sos = butter(spec.order, fc, btype="low", fs=fs, output="sos")
+        imp = np.zeros(n)
+        imp[0] = 1.0
+        h = np.asarray(sosfilt(sos, imp), float)
     else:  # pragma: no cover - validated in config
         raise IacliError(f"detection.filter.type: unknown {spec.kind!r}")
-    return _truncated_iir(np.asarray(b_coef, float), np.asarray(a_coef, float), fs / fc)
+    return _truncate(h, spec, fs)
 
 
-def _truncated_iir(b: FloatArray, a: FloatArray, period: float) -> FloatArray:
-    from scipy.signal import lfilter
-
-    n = int(min(MAX_TAPS, max(64, 60 * period * len(a))))
-    imp = np.zeros(n)
-    imp[0] = 1.0
-    h = np.asarray(lfilter(b, a, imp), float)
+def _truncate(h: FloatArray, spec: FilterSpec, fs: float) -> FloatArray:
+    """Cut ``h`` where the remaining mass is below :data:`TAIL` of ``sum |h|``; refuse a
+    response that is not finite, has not decayed within :data:`MAX_TAPS`, or whose DC gain
+    is not 1 (a badly conditioned design)."""
+    what = (f"detection.filter: {spec.kind} order {spec.order} at {spec.cutoff_hz:g} Hz "
+            f"(sampling {fs:g} Hz)")
+    if not np.all(np.isfinite(h)):
+        raise IacliError(f"{what}: the filter's impulse response is not finite")
     mass = np.abs(h)
     tail = np.cumsum(mass[::-1])[::-1]          # tail[k] = sum_{i >= k} |h_i|
-    keep = int(np.argmax(tail < TAIL * tail[0])) if np.any(tail < TAIL * tail[0]) else n
-    return h[:max(1, keep)]
+    small = tail < TAIL * tail[0]
+    if not np.any(small):
+        raise IacliError(f"{what}: the impulse response does not decay within {len(h)} "
+                         "samples; raise cutoff_hz or lower the order")
+    h = h[:max(1, int(np.argmax(small)))]
+    if abs(float(h.sum()) - 1.0) > 1e-6:
+        raise IacliError(f"{what}: DC gain {float(h.sum()):.6g} instead of 1 (numerically "
+                         "ill-conditioned); raise cutoff_hz or lower the order")
+    return h
 
 
 @dataclass
@@ -94,7 +108,7 @@ class BoundFilter:
     ``reset()`` where the stream is interrupted (the next sample restarts the state).
     """
 
-    def __init__(self, h: FloatArray, n: int, block: int = 8192) -> None:
+    def __init__(self, h: FloatArray, n: int, block: int | None = None) -> None:
         self.h = np.asarray(h, float)
         self.habs = np.abs(self.h)
         self.k = self.h.shape[0]
@@ -103,7 +117,7 @@ class BoundFilter:
         self.l1 = float(self.habs.sum())
         self._state: _State | None = None
         self._fft: dict[int, tuple[NDArray[np.complex128], NDArray[np.complex128]]] = {}
-        self.block = block
+        self.block = block if block is not None else max(2048, 4 * self.k)
 
     @property
     def delay_samples(self) -> float:
@@ -140,7 +154,10 @@ class BoundFilter:
             self._state = _State(np.repeat(cur[:1], self.k - 1, axis=0))
         full = np.concatenate([self._state.hist, cur], axis=0)   # (K-1+T, 3n)
         self._state = _State(full[-(self.k - 1):].copy())
-        out = np.empty((t, 3 * self.n))
+        n = self.n
+        xs = np.empty((t, n))
+        lo_f = np.empty((t, n))
+        hi_f = np.empty((t, n))
         step = self.block
         for s in range(0, t, step):
             e = min(t, s + step)
@@ -148,15 +165,17 @@ class BoundFilter:
             nfft = 1 << math.ceil(math.log2(seg.shape[0]))  # no wrap-around
             hs, hsa = self._spectra(nfft)
             spec = np.fft.rfft(seg, nfft, axis=0)
-            y_sig_mid = np.fft.irfft(spec[:, :2 * self.n] * hs[:, None], nfft, axis=0)
-            y_rad = np.fft.irfft(spec[:, 2 * self.n:] * hsa[:, None], nfft, axis=0)
+            y_sig_mid = np.fft.irfft(spec[:, :2 * n] * hs[:, None], nfft, axis=0)
+            y_rad = np.fft.irfft(spec[:, 2 * n:] * hsa[:, None], nfft, axis=0)
             lo_i, hi_i = self.k - 1, self.k - 1 + (e - s)
-            out[s:e, :2 * self.n] = y_sig_mid[lo_i:hi_i]
-            out[s:e, 2 * self.n:] = y_rad[lo_i:hi_i]
-        xs = out[:, :self.n]
-        ms = out[:, self.n:2 * self.n]
-        rs = out[:, 2 * self.n:]
-        scale = FFT_MARGIN * self.l1 * float(np.max(np.abs(full))) if full.size else 0.0
-        lo_f = ms - rs - scale
-        hi_f = ms + rs + scale
+            ms = y_sig_mid[lo_i:hi_i, n:]
+            rs = y_rad[lo_i:hi_i]
+            # rounding margin per joint from this block's own inputs (a glitch elsewhere
+            # does not widen it)
+            mag = np.abs(seg).max(axis=0)
+            scale = FFT_MARGIN * self.l1 * np.maximum(np.maximum(mag[:n], mag[n:2 * n]),
+                                                      mag[2 * n:])
+            xs[s:e] = y_sig_mid[lo_i:hi_i, :n]
+            lo_f[s:e] = ms - rs - scale
+            hi_f[s:e] = ms + rs + scale
         return xs, lo_f, hi_f

@@ -19,6 +19,9 @@ def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[str]]:
     if p.parent and not p.parent.exists():
         raise IacliError(f"{p}: output directory {p.parent} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)   # mkstemp creates 0600; a report is an ordinary file
     try:
         with os.fdopen(fd, mode, encoding="utf-8", newline="") as fh:
             yield fh

@@ -40,6 +40,12 @@ def sha256_path(path: Path) -> str:
     return h.hexdigest()
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 class _AtomicFile:
     """A binary or text file that appears under ``path`` only after :meth:`commit`."""
 
@@ -48,6 +54,7 @@ class _AtomicFile:
             raise IacliError(f"{path}: output directory {path.parent} does not exist")
         self.path = path
         fd, self.tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.chmod(self.tmp, 0o666 & ~_umask())
         self.fh: IO[Any] = (os.fdopen(fd, "wb") if binary
                             else os.fdopen(fd, "w", encoding="utf-8", newline=""))
 
@@ -84,7 +91,8 @@ class EnvelopeCsv:
         arr[:, 4::5] = b.upper
         arr[:, 5::5] = b.residual
         arr[:, 6::5] = b.excess > 0
-        fmt = ",".join(["%d", "%.9f"] + ["%.9g", "%.9g", "%.9g", "%.9g", "%d"] * n)
+        # full precision: the printed values reproduce the outside flags exactly
+        fmt = ",".join(["%d", "%.9f"] + ["%.17g", "%.17g", "%.17g", "%.17g", "%d"] * n)
         np.savetxt(self.f.fh, arr, fmt=fmt)
 
     def close(self) -> None:
@@ -241,9 +249,22 @@ def result_dict(result: DetectionResult, inputs: dict[str, Path]) -> dict[str, A
     }
 
 
+def json_safe(o: Any) -> Any:
+    """``o`` with non-finite floats replaced by ``None`` (strict JSON)."""
+    if isinstance(o, float):
+        return o if np.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_safe(v) for v in o]
+    if isinstance(o, (np.floating, np.integer)):
+        return json_safe(o.item())
+    return o
+
+
 def write_json(path: Path, data: dict[str, Any]) -> None:
     with atomic_open(path) as fh:
-        json.dump(data, fh, indent=2, default=_json_default)
+        json.dump(json_safe(data), fh, indent=2, default=_json_default, allow_nan=False)
         fh.write("\n")
 
 
@@ -299,12 +320,12 @@ def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None
                  f"`{data['acceleration_source']}`, filter `{data['filter'].get('kind')}`).")
     lines.append("")
     if ev:
-        lines += ["| # | start [s] | end [s] | joints | peak excess | of width |",
+        lines += ["| # | start [s] | end [s] | joints | peak excess (joint) | of its width |",
                   "|---|---|---|---|---|---|"]
         for i, e in enumerate(ev, 1):
             lines.append(f"| {i} | {e['t_start']:.3f} | {e['t_end']:.3f} | "
-                         f"{', '.join(e['joints'])} | {e['peak_excess']:.4g} {unit} | "
-                         f"{100 * e['peak_relative']:.1f} % |")
+                         f"{', '.join(e['joints'])} | {e['peak_excess']:.4g} {unit} "
+                         f"({e['peak_joint']}) | {100 * e['peak_relative']:.1f} % |")
         lines.append("")
     s = data["samples"]
     lines += ["## Input", "",
@@ -386,9 +407,9 @@ def events_table(data: dict[str, Any]) -> str:
                      f"truncated {'yes' if s['truncated'] else 'no'}")
     if ev:
         lines.append(f"  {'#':>3} {'start [s]':>10} {'end [s]':>10}  {'peak':>10} "
-                     f"{'of width':>8}  joints")
+                     f"{'of width':>8}  {'at':<14} joints")
         for i, e in enumerate(ev, 1):
             lines.append(f"  {i:>3} {e['t_start']:>10.3f} {e['t_end']:>10.3f}  "
                          f"{e['peak_excess']:>8.4g} {unit:<3}{100 * e['peak_relative']:>6.1f} %  "
-                         f"{', '.join(e['joints'])}")
+                         f"{e['peak_joint']:<14} {', '.join(e['joints'])}")
     return "\n".join(lines)

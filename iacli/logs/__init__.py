@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from iacli.errors import LogError
 from iacli.logs.base import (
@@ -25,7 +26,16 @@ from iacli.logs.base import (
 log = logging.getLogger(__name__)
 
 __all__ = ["FIELDS", "READERS", "LogChunk", "LogReader", "LogReport", "LogSpec", "Span",
-           "TimeSource", "open_log"]
+           "TimeSource", "open_log", "write_log"]
+
+
+def write_log(path: Path, chunk: LogChunk, joints: tuple[str, ...], fmt: str, *,
+              unit_note: str = "", **options: Any) -> None:
+    """:func:`iacli.logs.write.write_log` (imported on first use; ``options``: its
+    ``groups``, ``shuffle_seed``, ``log_delay``)."""
+    from iacli.logs.write import write_log as _write_log
+
+    _write_log(path, chunk, joints, fmt, unit_note=unit_note, **options)
 
 
 def _csv(path: Path, spec: LogSpec) -> LogReader:
@@ -66,6 +76,9 @@ def open_log(path: str | Path, spec: LogSpec) -> LogReader:
     p = Path(path)
     if not spec.joints:
         raise LogError(f"{p}: no joints configured to read")
+    twice = sorted({j for j in spec.joints if spec.joints.count(j) > 1})
+    if twice:
+        raise LogError(f"{p}: joint(s) {', '.join(twice)} configured more than once")
     if p.is_dir():
         if not (p / "metadata.yaml").is_file():
             raise LogError(f"{p}: a directory without metadata.yaml (not a rosbag2 bag)")

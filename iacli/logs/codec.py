@@ -2,22 +2,24 @@
 
 Pure numpy + struct; two wire formats: ``"ros1"`` (ROS 1 serialisation) and ``"cdr"``
 (ROS 2, little-endian CDR including the 4-byte encapsulation header; alignment counted from
-the end of that header). rosbags' generated deserialisers cost ~20 us per JointState on the
-2-core CI machine; :class:`JointStateBatch` decodes a run of messages that share one layout
-(same length, frame_id, names and array sizes -- the normal case) with one numpy view,
-< 1 us per message. Every codec here is checked against rosbags' (de)serialisers in
-tests/test_logs.py, and the readers compare the first message of every connection with the
-library's decoder and use the library when they differ.
+the end of that header). rosbags' generated deserialisers cost ~20-60 us per message on the
+2-core CI machine; :class:`Batch` decodes a run of messages that share one layout (same
+frame_id, names and array sizes -- the normal case) with a few numpy gathers, ~2 us per
+message. Every codec here is checked against rosbags' (de)serialisers in tests/test_logs.py,
+and the readers compare the first message of every connection with the library's decoder
+and use the library when they differ.
 
-Decoded JointState: ``stamp_ns`` (header stamp, int ns), ``names`` (tuple of str) and
-``position``, ``velocity``, ``effort`` float64 arrays (empty when the message has none).
-Malformed input raises ``ValueError``.
+A decoded message is ``(stamp_ns, names, a, b, c)``: the header stamp (int ns), the name
+list (``name`` / ``joint_names``) and three float64 arrays -- JointState ``position``,
+``velocity``, ``effort``; controller state: ``positions``, ``velocities``, ``accelerations``
+of the desired point (``reference`` when it has positions, else ``desired``). Arrays are
+empty when the message has none. Malformed input raises ``ValueError``.
 """
 
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,12 +33,26 @@ _EMPTY: FloatArray = np.empty(0, dtype=np.float64)
 _EMPTY.flags.writeable = False
 _NS = 1_000_000_000
 IntArray = NDArray[np.int64]
+Decoded = tuple[int, tuple[str, ...], FloatArray, FloatArray, FloatArray]
+Desired = Decoded
 
 
-class _In:
-    """Sequential reader over one serialised message (``cdr``: aligned, base offset 4)."""
+@dataclass(frozen=True)
+class Layout:
+    """Where the values of one message are: ``checks`` (offset, bytes) hold every
+    structural byte (frame_id, names, array counts) up to the last wanted array; messages
+    whose bytes match there have the same ``arrays`` (data offset, count) x 3."""
 
-    __slots__ = ("base", "cdr", "d", "pos")
+    names: tuple[str, ...]
+    checks: tuple[tuple[int, bytes], ...]
+    arrays: tuple[tuple[int, int], ...]
+    min_len: int
+
+
+class _Walk:
+    """Sequential parse of one message, recording structure for :class:`Layout`."""
+
+    __slots__ = ("base", "cdr", "checks", "d", "pos")
 
     def __init__(self, raw: bytes | memoryview, cdr: bool) -> None:
         self.d = memoryview(raw)
@@ -45,117 +61,129 @@ class _In:
         if cdr and bytes(self.d[:2]) != b"\x00\x01":
             raise ValueError("not little-endian CDR")
         self.pos = self.base
+        self.checks: list[tuple[int, bytes]] = []
 
-    def align(self, n: int) -> None:
+    def _u32(self) -> int:
         if self.cdr:
-            self.pos += -(self.pos - self.base) % n
-
-    def u32(self) -> int:
-        self.align(4)
+            self.pos += -(self.pos - self.base) % 4
         v: int = _U32.unpack_from(self.d, self.pos)[0]
         self.pos += 4
         return v
 
-    def i32(self) -> int:
-        self.align(4)
-        v: int = _I32.unpack_from(self.d, self.pos)[0]
-        self.pos += 4
-        return v
-
-    def string(self) -> str:
-        n = self.u32()
+    def _string(self) -> str:
+        n = self._u32()
         end = self.pos + n
         if end > len(self.d):
             raise ValueError("string exceeds message size")
-        s = str(self.d[self.pos:end - 1 if self.cdr else end], "utf-8")
+        s = str(self.d[self.pos:end - 1 if self.cdr and n else end], "utf-8")
         self.pos = end
         return s
 
-    def strings(self) -> tuple[str, ...]:
-        n = self.u32()
+    def head(self) -> tuple[int, tuple[str, ...]]:
+        """Header (ROS 1 seq,) stamp, frame_id and a string sequence (names)."""
+        sec = (_I32 if self.cdr else _U32).unpack_from(self.d, 4)[0]
+        nsec = _U32.unpack_from(self.d, 8)[0]
+        self.pos = 12
+        self._string()
+        n = self._u32()
         if n > len(self.d):
             raise ValueError("sequence length exceeds message size")
-        return tuple(self.string() for _ in range(n))
+        names = tuple(self._string() for _ in range(n))
+        self.checks.append((12, bytes(self.d[12:self.pos])))
+        return sec * _NS + nsec, names
 
-    def f64s(self) -> tuple[int, int]:
-        """Skip a float64 sequence; return (data offset, count)."""
-        k = self.u32()
-        if not k:
-            return self.pos, 0
-        self.align(8)
+    def array(self) -> tuple[int, int]:
+        """A float64 sequence: (data offset, count); its count word is a check."""
+        if self.cdr:
+            self.pos += -(self.pos - self.base) % 4
+        self.checks.append((self.pos, bytes(self.d[self.pos:self.pos + 4])))
+        k = self._u32()
+        if k and self.cdr:
+            self.pos += -(self.pos - self.base) % 8
         off = self.pos
         self.pos += 8 * k
         if self.pos > len(self.d):
             raise ValueError("array exceeds message size")
         return off, k
 
-    def array(self, off: int, k: int) -> FloatArray:
-        return np.frombuffer(self.d, "<f8", k, off) if k else _EMPTY
+    def skip(self, n: int) -> None:
+        if self.cdr:
+            self.pos += -(self.pos - self.base) % 4
+        self.pos += n
+        if self.pos > len(self.d):
+            raise ValueError("message too short")
 
-    def stamp(self) -> int:
-        """A header: (seq for ROS 1,) stamp, frame_id; returns the stamp in ns."""
-        if not self.cdr:
-            self.u32()
-            sec = self.u32()
-        else:
-            sec = self.i32()
-        nsec = self.u32()
-        self.string()
-        return sec * _NS + nsec
-
-    def end(self) -> None:
-        if self.pos > len(self.d) or len(self.d) - self.pos > (3 if self.cdr else 0):
-            raise ValueError("message size does not match its content")
+    def values(self, spans: Sequence[tuple[int, int]]) -> list[FloatArray]:
+        return [np.frombuffer(self.d, "<f8", k, o) if k else _EMPTY for o, k in spans]
 
 
-@dataclass(frozen=True)
-class _Layout:
-    """Byte layout of one JointState: total length, checked bytes, array slices."""
-
-    length: int
-    names: tuple[str, ...]
-    checks: tuple[tuple[int, bytes], ...]  # (offset, bytes) that must match
-    arrays: tuple[tuple[int, int], ...]  # (data offset, count) of position/velocity/effort
-    cdr: bool
+Parser = Callable[[bytes | memoryview], tuple["Layout", Decoded]]
 
 
-def _layout(raw: bytes, cdr: bool) -> _Layout:
-    r = _In(raw, cdr)
-    r.stamp()
-    names = r.strings()
-    arrays = []
-    checks = []
-    start = r.base + (12 if not cdr else 8)  # after (seq,) sec, nsec
-    for _ in range(3):
-        count_at = r.pos + (-(r.pos - r.base) % 4 if cdr else 0)
-        off, k = r.f64s()
-        if not arrays:
-            checks.append((start, bytes(r.d[start:off])))
-        else:
-            checks.append((count_at, bytes(r.d[count_at:count_at + 4])))
-        arrays.append((off, k))
-    r.end()
-    return _Layout(len(raw), names, tuple(checks), tuple(arrays), cdr)
-
-
-def decode_joint_state(raw: bytes | memoryview, fmt: str) -> tuple[
-        int, tuple[str, ...], FloatArray, FloatArray, FloatArray]:
-    """Decode one JointState (``fmt`` ``"ros1"`` or ``"cdr"``)."""
+def joint_state_layout(raw: bytes | memoryview, fmt: str) -> tuple[Layout, Decoded]:
+    """Parse one JointState: its :class:`Layout` and decoded values."""
     try:
-        r = _In(raw, fmt == "cdr")
-        stamp = r.stamp()
-        names = r.strings()
-        spans = [r.f64s() for _ in range(3)]
-        r.end()
-        p, v, e = (r.array(o, k) for o, k in spans)
+        w = _Walk(raw, fmt == "cdr")
+        stamp, names = w.head()
+        spans = [w.array() for _ in range(3)]
+        if w.pos > len(w.d) or len(w.d) - w.pos > (3 if w.cdr else 0):
+            raise ValueError("message size does not match its content")
+        p, v, e = w.values(spans)
     except (struct.error, UnicodeDecodeError, IndexError) as exc:
         raise ValueError(f"malformed JointState ({exc})") from None
-    return stamp, names, p, v, e
+    return Layout(names, tuple(w.checks), tuple(spans), w.pos), (stamp, names, p, v, e)
+
+
+def decode_joint_state(raw: bytes | memoryview, fmt: str) -> Decoded:
+    """Decode one JointState (``fmt`` ``"ros1"`` or ``"cdr"``)."""
+    return joint_state_layout(raw, fmt)[1]
+
+
+def controller_parser(fmt: str, points: Sequence[str]) -> Parser:
+    """A parser for JointTrajectoryControllerState messages.
+
+    ``points``: the JointTrajectoryPoint fields directly after ``header`` and
+    ``joint_names``, in order (``("desired", "actual", "error")``, or Humble's
+    ``("reference", "feedback", "error", "output", "desired", "actual")``); later fields
+    are not read. The desired point is ``reference`` when it has positions, else
+    ``desired``.
+    """
+    cdr = fmt == "cdr"
+    order = tuple(points)
+    want = [order.index(p) for p in ("reference", "desired") if p in order]
+    if not want:
+        raise ValueError("no reference/desired field")
+    last = max(want)
+
+    def parse(raw: bytes | memoryview) -> tuple[Layout, Decoded]:
+        try:
+            w = _Walk(raw, cdr)
+            stamp, names = w.head()
+            best: list[tuple[int, int]] | None = None
+            for i in range(last + 1):
+                spans = [w.array() for _ in range(4)]
+                w.skip(8)  # time_from_start
+                if i in want and (best is None or best[0][1] == 0):
+                    best = spans[:3]
+                    if best[0][1]:  # a point with positions: later fields are not needed
+                        break
+            assert best is not None
+            vals = w.values(best)
+        except (struct.error, UnicodeDecodeError, IndexError) as exc:
+            raise ValueError(f"malformed JointTrajectoryControllerState ({exc})") from None
+        return (Layout(names, tuple(w.checks), tuple(best), w.pos),
+                (stamp, names, vals[0], vals[1], vals[2]))
+
+    return parse
 
 
 @dataclass
 class Run:
-    """Consecutive JointState messages with one name list (arrays (N, k) or (N, 0))."""
+    """Consecutive messages with one name list: stamps (N,) and arrays (N, k) or (N, 0).
+
+    For JointState ``position, velocity, effort``; for controller states ``position,
+    velocity, effort`` hold the desired positions, velocities and accelerations.
+    """
 
     names: tuple[str, ...]
     stamp_ns: IntArray
@@ -169,88 +197,115 @@ class Run:
         return int(self.stamp_ns.shape[0])
 
 
-class JointStateBatch:
-    """Collects raw or decoded JointState messages and decodes them run by run.
+class Batch:
+    """Collects raw or decoded messages and returns them as :class:`Run` blocks.
 
-    :meth:`add_raw` costs a length check and two ``bytes`` comparisons when the message
-    has the layout of the previous one; :meth:`runs` returns the collected messages as
-    :class:`Run` blocks (in arrival order) and empties the batch. Malformed messages are
-    returned by :meth:`bad` (message number, reason) instead.
+    ``parse``: raw -> (Layout, Decoded) (:func:`joint_state_layout` or
+    :func:`controller_parser`). :meth:`add_raw` costs a few ``bytes`` comparisons when the
+    message has the layout of the previous one; a batch of such messages is decoded by
+    numpy gathers. Malformed messages are listed in ``bad`` (message number, reason).
     """
 
-    def __init__(self, fmt: str) -> None:
+    def __init__(self, fmt: str, parse: Parser | None = None) -> None:
         self.cdr = fmt == "cdr"
-        self._layout: _Layout | None = None
+        self.parse = parse or (lambda raw: joint_state_layout(raw, fmt))
+        self._layout: Layout | None = None
+        self._p_off = self._p_end = 0
+        self._prefix = b""
+        self._words = struct.Struct("<")
+        self._counts: tuple[int, ...] = ()
         self._raw: list[bytes] = []
         self._log: list[int] = []
         self._no: list[int] = []
         self._runs: list[Run] = []
-        self._dec: list[tuple[int, int, int, tuple[str, ...], FloatArray, FloatArray,
-                              FloatArray]] = []
+        self._dec: list[tuple[int, int, int, tuple[str, ...],
+                              tuple[FloatArray, FloatArray, FloatArray]]] = []
         self.bad: list[tuple[int, str]] = []
+        self._n = 0
 
     def __len__(self) -> int:
-        return len(self._raw) + len(self._dec) + sum(len(r) for r in self._runs)
+        return self._n
+
+    def _set_layout(self, lay: Layout) -> None:
+        """Precompute the check: the names prefix plus one struct over all count words."""
+        self._layout = lay
+        (p_off, prefix), words = lay.checks[0], lay.checks[1:]
+        self._p_off, self._prefix, self._p_end = p_off, prefix, p_off + len(prefix)
+        fmt, pos = "<", 0
+        for off, _b in words:
+            fmt += f"{off - pos}xI" if off > pos else "I"
+            pos = off + 4
+        self._words = struct.Struct(fmt)
+        self._counts = tuple(_U32.unpack(b)[0] for _o, b in words)
 
     def _matches(self, raw: bytes) -> bool:
         lay = self._layout
-        if lay is None or len(raw) != lay.length:
-            return False
-        for off, b in lay.checks:
-            if raw[off:off + len(b)] != b:
-                return False
-        return True
+        return (lay is not None and len(raw) >= lay.min_len
+                and raw[self._p_off:self._p_end] == self._prefix
+                and self._words.unpack_from(raw) == self._counts)
 
     def add_raw(self, raw: bytes, log_ns: int, msg_no: int) -> None:
-        """Add one serialised message (bytes)."""
+        """Add one serialised message."""
         if not self._matches(raw):
             self._flush_decoded()
             self._flush_raw()
             try:
-                self._layout = _layout(raw, self.cdr)
-            except (ValueError, struct.error, UnicodeDecodeError, IndexError) as exc:
+                self._set_layout(self.parse(raw)[0])
+            except ValueError as exc:
                 self._layout = None
-                self.bad.append((msg_no, f"malformed JointState ({exc})"))
+                self.bad.append((msg_no, str(exc)))
                 return
         self._raw.append(raw)
         self._log.append(log_ns)
         self._no.append(msg_no)
+        self._n += 1
 
     def add_decoded(self, stamp_ns: int, log_ns: int, msg_no: int, names: tuple[str, ...],
-                    position: FloatArray, velocity: FloatArray, effort: FloatArray) -> None:
+                    a: FloatArray, b: FloatArray, c: FloatArray) -> None:
         """Add one message decoded by a library (arrays or lists)."""
         self._flush_raw()
-        self._dec.append((stamp_ns, log_ns, msg_no, names, position, velocity, effort))
+        self._dec.append((stamp_ns, log_ns, msg_no, names, (a, b, c)))
+        self._n += 1
 
     def _flush_raw(self) -> None:
         lay = self._layout
         if not self._raw or lay is None:
             return
         n = len(self._raw)
-        rows = np.frombuffer(b"".join(self._raw), np.uint8).reshape(n, lay.length)
-        if self.cdr:
-            sec = rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+        lens = [len(r) for r in self._raw]
+        buf = np.frombuffer(b"".join(self._raw), np.uint8)
+        if min(lens) == max(lens):
+            rows = buf.reshape(n, lens[0])
+
+            def cut(off: int, size: int) -> NDArray[np.uint8]:
+                out: NDArray[np.uint8] = rows[:, off:off + size].copy()
+                return out
         else:
-            sec = rows[:, 4:8].copy().view("<u4")[:, 0].astype(np.int64)
-        nsec = rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
-        arrs = [rows[:, o:o + 8 * k].copy().view("<f8").astype(np.float64) if k else
-                np.empty((n, 0)) for o, k in lay.arrays]
+            starts = np.concatenate(([0], np.cumsum(lens[:-1]))).astype(np.int64)
+
+            def cut(off: int, size: int) -> NDArray[np.uint8]:
+                out: NDArray[np.uint8] = buf[starts[:, None] + np.arange(off, off + size)[None, :]]
+                return out
+
+        sec = cut(4, 4).view("<i4" if self.cdr else "<u4")[:, 0].astype(np.int64)
+        nsec = cut(8, 4).view("<u4")[:, 0].astype(np.int64)
+        arrs = [cut(o, 8 * k).view("<f8").astype(np.float64) if k else np.empty((n, 0))
+                for o, k in lay.arrays]
         self._runs.append(Run(lay.names, sec * _NS + nsec, np.array(self._log, np.int64),
                               np.array(self._no, np.int64), arrs[0], arrs[1], arrs[2]))
         self._raw, self._log, self._no = [], [], []
 
     def _flush_decoded(self) -> None:
-        if not self._dec:
+        dec = self._dec
+        if not dec:
             return
         start = 0
-        dec = self._dec
         for i in range(1, len(dec) + 1):
             if i == len(dec) or dec[i][3] != dec[start][3] or any(
-                    len(dec[i][j]) != len(dec[start][j]) for j in (4, 5, 6)):
+                    len(x) != len(y) for x, y in zip(dec[i][4], dec[start][4], strict=True)):
                 part = dec[start:i]
-                k = [len(part[0][j]) for j in (4, 5, 6)]
-                arrs = [np.array([m[j] for m in part], dtype=np.float64).reshape(len(part), kk)
-                        for j, kk in zip((4, 5, 6), k)]
+                arrs = [np.array([m[4][j] for m in part], dtype=np.float64).reshape(
+                    len(part), len(part[0][4][j])) for j in range(3)]
                 self._runs.append(Run(
                     part[0][3], np.array([m[0] for m in part], np.int64),
                     np.array([m[1] for m in part], np.int64),
@@ -263,49 +318,8 @@ class JointStateBatch:
         self._flush_raw()
         self._flush_decoded()
         out, self._runs = self._runs, []
+        self._n = 0
         return out
-
-
-# -- control_msgs/JointTrajectoryControllerState ------------------------------------------
-
-Desired = tuple[int, tuple[str, ...], FloatArray, FloatArray, FloatArray]
-
-
-class ControllerDecoder:
-    """Decode the desired point of a JointTrajectoryControllerState.
-
-    ``points``: the names of the message's JointTrajectoryPoint fields in order, directly
-    after ``header`` and ``joint_names`` (e.g. ``("desired", "actual", "error")`` or
-    ``("reference", "feedback", "error", "output", "desired", "actual")``); everything after
-    them is ignored. Returns ``(stamp_ns, joint_names, positions, velocities,
-    accelerations)`` of ``reference`` when it has positions, else of ``desired``.
-    """
-
-    def __init__(self, fmt: str, points: Sequence[str]) -> None:
-        self.cdr = fmt == "cdr"
-        self.points = tuple(points)
-        want = [p for p in ("reference", "desired") if p in self.points]
-        if not want:
-            raise ValueError("no reference/desired field")
-        self.want = [self.points.index(p) for p in want]
-
-    def __call__(self, raw: bytes | memoryview) -> Desired:
-        try:
-            r = _In(raw, self.cdr)
-            stamp = r.stamp()
-            names = r.strings()
-            best: list[tuple[int, int]] | None = None
-            for i in range(max(self.want) + 1):
-                spans = [r.f64s() for _ in range(4)]
-                r.i32()
-                r.u32() if self.cdr else r.i32()
-                if i in self.want and (best is None or best[0][1] == 0):
-                    best = spans
-            assert best is not None
-            p, v, a = (r.array(o, k) for o, k in best[:3])
-        except (struct.error, UnicodeDecodeError, IndexError) as exc:
-            raise ValueError(f"malformed JointTrajectoryControllerState ({exc})") from None
-        return stamp, names, p, v, a
 
 
 # -- encoders -----------------------------------------------------------------------------
@@ -314,6 +328,7 @@ class _Out:
     def __init__(self, cdr: bool) -> None:
         self.cdr = cdr
         self.b = bytearray()
+        self.spans: list[tuple[int, int]] = []  # (offset in done(), count) of each f64s
 
     def align(self, n: int) -> None:
         if self.cdr:
@@ -342,7 +357,8 @@ class _Out:
         self.u32(a.shape[0])
         if a.shape[0]:
             self.align(8)
-            self.b.extend(a.tobytes())
+        self.spans.append((len(self.b) + (4 if self.cdr else 0), a.shape[0]))
+        self.b.extend(a.tobytes())
 
     def header(self, seq: int, stamp_ns: int, frame_id: str) -> None:
         sec, nsec = divmod(int(stamp_ns), _NS)
@@ -394,7 +410,7 @@ def encode_controller_state(fmt: str, layout: str, stamp_ns: int, names: Sequenc
         o.u32(0) if o.cdr else o.i32(0)
 
     err = [np.asarray(d, np.float64) - np.asarray(a, np.float64)
-           if len(d) and len(d) == len(a) else _EMPTY for d, a in zip(desired, actual)]
+           if len(d) and len(d) == len(a) else _EMPTY for d, a in zip(desired, actual, strict=True)]
     empty = (_EMPTY, _EMPTY, _EMPTY)
     if layout == "ros1":
         for vals in (desired, actual, err):
@@ -419,3 +435,89 @@ def encode_string(fmt: str, text: str) -> bytes:
     o = _Out(fmt == "cdr")
     o.string(text)
     return o.done()
+
+
+# -- vectorised encoders (writers) --------------------------------------------------------
+
+def _fill(template: _Out, stamps_ns: IntArray, values: Sequence[FloatArray | None],
+          seq0: int) -> list[bytes]:
+    """Copies of ``template`` with stamps (N,) and the arrays of its f64s spans replaced by
+    ``values`` (one (N, k) array or None = keep the template's per span)."""
+    tb = np.frombuffer(template.done(), np.uint8)
+    n = len(stamps_ns)
+    if n == 0:
+        return []
+    rows = np.tile(tb, (n, 1))
+    st = np.asarray(stamps_ns, np.int64)
+    sec, nsec = np.divmod(st, _NS)
+    if template.cdr:
+        rows[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
+    else:
+        if (sec < 0).any():
+            raise ValueError("ROS 1 time cannot be negative")
+        rows[:, 0:4] = ((np.arange(n) + seq0) & 0xFFFFFFFF).astype("<u4").view(
+            np.uint8).reshape(n, 4)
+        rows[:, 4:8] = sec.astype("<u4").view(np.uint8).reshape(n, 4)
+    rows[:, 8:12] = nsec.astype("<u4").view(np.uint8).reshape(n, 4)
+    for (off, k), v in zip(template.spans, values, strict=True):
+        if v is None or k == 0:
+            continue
+        a = np.ascontiguousarray(v, dtype="<f8").reshape(n, k)
+        rows[:, off:off + 8 * k] = a.view(np.uint8).reshape(n, 8 * k)
+    return [r.tobytes() for r in rows]
+
+
+def encode_joint_states(fmt: str, stamps_ns: IntArray, names: Sequence[str],
+                        position: FloatArray, velocity: FloatArray | None,
+                        effort: FloatArray, *, seq0: int = 0) -> list[bytes]:
+    """Serialise N JointStates at once: arrays (N, k) (``velocity`` None: empty)."""
+    k = len(names)
+    o = _Out(fmt == "cdr")
+    o.header(0, 0, "")
+    o.strings(names)
+    for arr in (position, velocity, effort):
+        o.f64s(np.zeros(k) if arr is not None else _EMPTY)
+    return _fill(o, stamps_ns, [position, velocity, effort], seq0)
+
+
+def encode_controller_states(fmt: str, layout: str, stamps_ns: IntArray, names: Sequence[str],
+                             desired: Sequence[FloatArray | None],
+                             actual: Sequence[FloatArray | None], *,
+                             seq0: int = 0) -> list[bytes]:
+    """N controller states at once (:func:`encode_controller_state` layout); ``desired``,
+    ``actual``: (positions, velocities, accelerations) arrays (N, k) or None (empty)."""
+    k = len(names)
+    err = [d - a if d is not None and a is not None else None for d, a in
+           zip(desired, actual, strict=True)]
+    o = _Out(fmt == "cdr")
+    o.header(0, 0, "")
+    o.strings(names)
+    values: list[FloatArray | None] = []
+
+    def point(vals: Sequence[FloatArray | None]) -> None:
+        for j in range(3):
+            v = vals[j] if j < len(vals) else None
+            o.f64s(np.zeros(k) if v is not None else _EMPTY)
+            values.append(v)
+        o.f64s(_EMPTY)
+        values.append(None)
+        o.i32(0)
+        o.u32(0) if o.cdr else o.i32(0)
+
+    none: list[FloatArray | None] = [None, None, None]
+    if layout == "ros1":
+        for vals in (desired, actual, err):
+            point(vals)
+    elif layout == "humble":
+        for vals in (desired, actual, err, none, desired, actual):
+            point(vals)
+        o.strings(())
+        for _ in range(6):
+            o.u32(0)
+            o.u32(0)
+            o.u32(0)
+            o.i32(0)
+            o.u32(0)
+    else:
+        raise ValueError(f"cannot encode controller layout {layout!r}")
+    return _fill(o, stamps_ns, values, seq0)

@@ -84,6 +84,7 @@ class CsvReader:
         header, self.comments, self.header_bytes = self._header(path)
         self.plan = self._plan(header)
         self.report.format = f"csv ({self.plan.layout})"
+        self.report.has_desired = self.plan.desired
         self.limit = size
         with path.open("rb") as fh:
             fh.seek(size - 1)
@@ -163,12 +164,14 @@ class CsvReader:
         plan = _Plan("iacli", tcol)
         for f in (*MEASURED, *DESIRED_FIELDS):
             plan.cols[f] = [f"{j}/{f}" if f"{j}/{f}" in have else None for j in self.spec.joints]
-        self._need_effort([f"{j}/effort" for j, c in zip(self.spec.joints, plan.cols["effort"])
+        self._need_effort([f"{j}/effort" for j, c in
+                           zip(self.spec.joints, plan.cols["effort"], strict=True)
                            if c is None])
         plan.desired = tuple(f for f in DESIRED_FIELDS if any(plan.cols[f]))
         for f in plan.desired:
             if not all(plan.cols[f]):
-                miss = [j for j, c in zip(self.spec.joints, plan.cols[f]) if c is None]
+                miss = [j for j, c in zip(self.spec.joints, plan.cols[f], strict=True)
+                        if c is None]
                 self.report.warnings.append(f"no {f} column for {', '.join(miss)}: NaN")
         self._extra(joints_in)
         if self.spec.time_source == "log":
@@ -200,7 +203,8 @@ class CsvReader:
             plan.cols[f] = [f"{topic}/{j}/{f}" if f"{topic}/{j}/{f}" in have else None
                             for j in spec.joints]
         self._need_effort([f"{topic}/{j}/effort" for j, c in
-                           zip(spec.joints, plan.cols["effort"]) if c is None])
+                           zip(spec.joints, plan.cols["effort"], strict=True)
+                           if c is None])
         stamp = f"{topic}/header/stamp"
         if spec.time_source == "header" and stamp in have:
             plan.stamp = stamp
@@ -280,7 +284,7 @@ class CsvReader:
         line0 = self.comments + 2  # file line of the first data row
         dtypes = {c: str for c in usecols if c.startswith("field.name")}
         with self.path.open("rb") as raw:
-            src = io.BufferedReader(_Head(raw, self.limit))  # type: ignore[arg-type]
+            src = io.BufferedReader(_Head(raw, self.limit))
             try:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always", pd.errors.ParserWarning)
@@ -331,7 +335,7 @@ class CsvReader:
         t = self._num(df, plan.time, rows)
         if plan.stamp:
             st = self._num(df, plan.stamp, rows)
-            t = np.where(st == 0, t, st)
+            t = np.where((st == 0) | ~np.isfinite(st), t, st)
         arrs = {f: np.stack([self._num(df, c, rows) for c in plan.cols[f]], axis=1)
                 for f in (*MEASURED, *plan.desired)}
         if plan.layout == "plotjuggler":

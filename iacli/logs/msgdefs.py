@@ -18,9 +18,9 @@ the order of :data:`ROS2_LAYOUT_ORDER` (a wrong layout fails the CDR size check)
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache, lru_cache
 
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -99,7 +99,7 @@ CONTROLLER_MSG["jazzy"] = CONTROLLER_MSG["iron"] + "float64 speed_scaling_factor
 ROS2_LAYOUT_ORDER: tuple[str, ...] = ("humble", "humble_4_0", "ros1", "iron", "jazzy")
 
 
-@lru_cache(maxsize=None)
+@cache
 def ros1_typestore() -> Typestore:
     """ROS1_NOETIC plus control_msgs/JointTrajectoryControllerState (ROS 1 layout)."""
     store = get_typestore(Stores.ROS1_NOETIC)
@@ -107,7 +107,7 @@ def ros1_typestore() -> Typestore:
     return store
 
 
-@lru_cache(maxsize=None)
+@cache
 def ros2_typestore(layout: str = "humble") -> Typestore:
     """ROS2_HUMBLE plus control_msgs/JointTrajectoryControllerState in ``layout``."""
     store = get_typestore(Stores.ROS2_HUMBLE)
@@ -115,6 +115,7 @@ def ros2_typestore(layout: str = "humble") -> Typestore:
     return store
 
 
+@lru_cache(maxsize=64)
 def typestore_from_definition(msgtype: str, text: str, fmt: str) -> Typestore:
     """A typestore holding ``msgtype`` parsed from a bag's own definition text.
 

@@ -102,8 +102,9 @@ class Hygiene:
 
     def _clean(self, b: Block) -> Block:
         b = self._drop(b, ~np.isfinite(b.t), "non-finite time")
-        b = self._drop(b, ~np.isfinite(b.position).all(axis=1), "non-finite position")
-        b = self._drop(b, ~np.isfinite(b.effort).all(axis=1), "non-finite effort")
+        b = self._drop(b, np.asarray(~np.isfinite(b.position).all(axis=1)),
+                       "non-finite position")
+        b = self._drop(b, np.asarray(~np.isfinite(b.effort).all(axis=1)), "non-finite effort")
         inf = np.isinf(b.velocity)
         if inf.any():
             self._inf_velocity += int(inf.any(axis=1).sum())
@@ -246,7 +247,7 @@ class JointMerger:
         self.index = {j: k for k, j in enumerate(spec.joints)}
         self.report = report
         self.header = spec.time_source == "header"
-        self.max_age = int(round(spec.max_joint_age * _NS))
+        self.max_age = round(spec.max_joint_age * _NS)
         self._maps: dict[tuple[str, ...], _Map] = {}
         self.extra: set[str] = set()
         self.zero_stamps = 0
@@ -408,20 +409,18 @@ def check_joints(path: str, spec: LogSpec, have: Sequence[str], what: str = "fil
 
 # -- desired values -----------------------------------------------------------------------
 
-DesiredMsg = tuple[int, int, int, tuple[str, ...], Sequence[float], Sequence[float],
-                   Sequence[float]]  # stamp_ns, log_ns, msg_no, names, pos, vel, acc
-
-
 class DesiredStream:
-    """Desired values from controller-state messages, interpolated onto measured times.
+    """Desired values from controller-state runs, interpolated onto measured times.
 
-    ``source`` yields :data:`DesiredMsg` in file order. Linear interpolation between the
-    two desired samples that bracket a measured time; NaN before the first and after the
-    last desired sample and across a desired-stream gap (step > ``gap_factor`` times the
-    median desired step). Only the desired samples around the current chunk are held.
+    ``source`` yields :class:`~iacli.logs.codec.Run` blocks of controller messages in file
+    order (``position, velocity, effort`` = desired positions, velocities,
+    accelerations). Linear interpolation between the two desired samples that bracket a
+    measured time; NaN before the first and after the last desired sample and across a
+    desired-stream gap (step > ``gap_factor`` times the median desired step). Only the
+    desired samples around the current chunk are held.
     """
 
-    def __init__(self, source: Iterator[DesiredMsg], spec: LogSpec, report: LogReport,
+    def __init__(self, source: Iterator[Run], spec: LogSpec, report: LogReport,
                  fields: Sequence[str]) -> None:
         self.source = source
         self.joints = spec.joints
@@ -431,39 +430,52 @@ class DesiredStream:
         self.report = report
         self.fields = tuple(fields)
         self.gap_factor = spec.gap_factor
-        self._t: list[float] = []  # s, converted exactly like seconds()
-        self._v: list[FloatArray] = []
+        self._td: FloatArray = np.empty(0)
+        self._vd: FloatArray = np.empty((0, 3, self.n))
+        self._new_t: list[FloatArray] = []  # pulled, not yet merged into _td / _vd
+        self._new_v: list[FloatArray] = []
+        self._held = 0  # desired samples in _td and the _new lists
         self._done = False
-        self._last = np.iinfo(np.int64).min
+        self._last = -np.inf
         self._limit: float | None = None
         self._maps: dict[tuple[str, ...], tuple[IntArray, IntArray]] = {}
         self.uncovered: set[str] = set()
 
-    def _pull(self) -> bool:
-        for stamp, log_ns, no, names, p, v, a in self.source:
-            t = stamp if self.header and stamp != 0 else log_ns
-            if t <= self._last:
-                reason = "desired: duplicate stamp" if t == self._last else \
-                    "desired: non-monotonic stamp"
-                self.report.skip(reason, 1, (float(seconds(np.array([t]))[0]), no))
-                continue
-            mp = self._maps.get(names)
-            if mp is None:
-                src = [i for i, nm in enumerate(names) if nm in self.index]
-                mp = (np.array(src, np.int64), np.array([self.index[names[i]] for i in src],
-                                                        np.int64))
-                self._maps[names] = mp
-                self.uncovered.update(j for j in self.joints if j not in names)
-            row = np.full((3, self.n), np.nan)
-            for r, arr in enumerate((p, v, a)):
-                if len(arr) == len(names) and len(mp[0]):
-                    row[r, mp[1]] = np.asarray(arr, dtype=np.float64)[mp[0]]
-            self._last = t
-            self._t.append((t // _NS) + (t % _NS) * 1e-9)
-            self._v.append(row)
-            return True
-        self._done = True
-        return False
+    def _pull(self) -> None:
+        try:
+            run = next(self.source)
+        except StopIteration:
+            self._done = True
+            return
+        t_ns = np.where(run.stamp_ns != 0, run.stamp_ns, run.log_ns) if self.header \
+            else run.log_ns
+        t = seconds(t_ns)
+        keep = np.isfinite(t)
+        prev = np.maximum.accumulate(np.concatenate(([self._last], t)))[:-1]
+        for bad, reason in ((t == prev, "desired: duplicate stamp"),
+                            (t < prev, "desired: non-monotonic stamp")):
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                self.report.skip(reason, int(bad.sum()), (float(t[k]), int(run.msg_no[k])))
+                keep &= ~bad
+        if not keep.any():
+            return
+        names = run.names
+        mp = self._maps.get(names)
+        if mp is None:
+            src = [i for i, nm in enumerate(names) if nm in self.index]
+            mp = (np.array(src, np.int64), np.array([self.index[names[i]] for i in src],
+                                                    np.int64))
+            self._maps[names] = mp
+            self.uncovered.update(j for j in self.joints if j not in names)
+        vals = np.full((int(keep.sum()), 3, self.n), np.nan)
+        for r, arr in enumerate((run.position, run.velocity, run.effort)):
+            if arr.shape[1] == len(names) and len(mp[0]):
+                vals[:, r, mp[1]] = arr[keep][:, mp[0]]
+        self._last = float(t[keep][-1])
+        self._new_t.append(t[keep])
+        self._new_v.append(vals)
+        self._held += len(vals)
 
     def fill(self, chunk: LogChunk) -> LogChunk:
         """``chunk`` with its desired fields set (NaN where not covered)."""
@@ -471,13 +483,16 @@ class DesiredStream:
         if len(tm) == 0:
             return chunk
         end = tm[-1]
-        while not self._done and (not self._t or self._t[-1] < end
-                                  or (self._limit is None and len(self._t) <= WARMUP_STEPS)):
+        while not self._done and (not self._held or self._last < end
+                                  or (self._limit is None and self._held <= WARMUP_STEPS)):
             self._pull()
+        if self._new_t:
+            self._td = np.concatenate([self._td, *self._new_t])
+            self._vd = np.concatenate([self._vd, *self._new_v])
+            self._new_t, self._new_v = [], []
         out = np.full((len(tm), 3, self.n), np.nan)
-        if self._t:
-            td = np.array(self._t)
-            vd = np.array(self._v)
+        td, vd = self._td, self._vd
+        if len(td):
             if self._limit is None:
                 steps = np.diff(td)
                 self._limit = self.gap_factor * float(np.median(steps)) if len(steps) else 0.0
@@ -493,7 +508,8 @@ class DesiredStream:
                 val[span > self._limit] = np.nan
                 out[inner] = val
             keep = max(int(np.searchsorted(td, end, side="right")) - 1, 0)
-            self._t, self._v = self._t[keep:], self._v[keep:]
+            self._td, self._vd = td[keep:], vd[keep:]
+            self._held = len(self._td)
         vals = {f: out[:, k, :] for k, f in enumerate(DESIRED_FIELDS) if f in self.fields}
         return replace(chunk, desired_position=vals.get("desired_position"),
                        desired_velocity=vals.get("desired_velocity"),

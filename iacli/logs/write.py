@@ -13,8 +13,8 @@ Used by the round-trip tests and the sample simulator. Messages written:
 - ``unit_note`` (if given): one ``std_msgs/String`` on ``/iacli/unit_note`` (bags), a
   leading ``# unit_note: ...`` line (CSV). Readers return it as ``LogReport.unit_note``.
 
-Stamps are ns integers (``round(t * 1e9)``); a stamp of exactly 0 means "unset" in ROS and
-readers then use the log time, so sample times should be > 0.
+Stamps are ns integers (``round(t * 1e9)``); a sample at t = 0 is stamped 1 ns, since a
+zero stamp means "unset" in ROS (readers would use the log time instead).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ class ControllerMessage:
 
 
 def _ns(t: float) -> int:
-    return int(round(float(t) * 1e9))
+    return round(float(t) * 1e9)
 
 
 def joint_state_messages(chunk: LogChunk, joints: Sequence[str], *,
@@ -84,9 +84,9 @@ def joint_state_messages(chunk: LogChunk, joints: Sequence[str], *,
     idx = [np.array([col[j] for j in g], dtype=np.int64) for g in parts]
     delay = _ns(log_delay)
     for i in range(len(chunk)):
-        stamp = _ns(chunk.t[i])
+        stamp = _ns(chunk.t[i]) or 1
         vel_row = chunk.velocity[i]
-        for g, (names, cols) in enumerate(zip(parts, idx)):
+        for g, (names, cols) in enumerate(zip(parts, idx, strict=True)):
             if rng is not None:
                 perm = rng.permutation(len(cols))
                 names, cols = tuple(names[p] for p in perm), cols[perm]
@@ -110,7 +110,7 @@ def controller_messages(chunk: LogChunk, joints: Sequence[str], *,
         vals = [d[i] if d is not None else None for d in des]
         if not any(v is not None and np.isfinite(v).any() for v in vals):
             continue
-        stamp = _ns(chunk.t[i])
+        stamp = _ns(chunk.t[i]) or 1
         d3 = tuple(v if v is not None else _EMPTY for v in vals)
         act = (chunk.position[i], chunk.velocity[i] if np.isfinite(chunk.velocity[i]).any()
                else nan, _EMPTY)
@@ -135,6 +135,9 @@ def write_log(path: Path, chunk: LogChunk, joints: tuple[str, ...], fmt: str, *,
     if fmt == "csv":
         write_csv(path, chunk, joints, unit_note=unit_note)
         return
+    if groups is None and shuffle_seed is None:
+        _write_fast(path, fmt, chunk, joints, unit_note, log_delay)
+        return
     js = joint_state_messages(chunk, joints, groups=groups, shuffle_seed=shuffle_seed,
                               log_delay=log_delay)
     ctrl = controller_messages(chunk, joints, log_delay=log_delay)
@@ -143,20 +146,27 @@ def write_log(path: Path, chunk: LogChunk, joints: tuple[str, ...], fmt: str, *,
 
 def write_csv(path: Path, chunk: LogChunk, joints: Sequence[str], *,
               unit_note: str = "") -> None:
-    """The detect CSV layout: ``time``, then ``<joint>/<field>`` for the fields present."""
-    import pandas as pd
+    """The detect CSV layout: ``time``, then ``<joint>/<field>`` for the fields present.
 
-    cols: dict[str, FloatArray] = {"time": np.asarray(chunk.t, np.float64)}
+    Values are written with ``repr`` (shortest round-trip form, ``nan`` for NaN): reading
+    gives back the same float64 values.
+    """
+    names = ["time"]
+    blocks: list[FloatArray] = [np.asarray(chunk.t, np.float64)[:, None]]
     for f in FIELDS:
         arr = getattr(chunk, f)
         if arr is None:
             continue
-        for k, j in enumerate(joints):
-            cols[f"{j}/{f}"] = arr[:, k]
+        names += [f"{j}/{f}" for j in joints]
+        blocks.append(np.asarray(arr, np.float64))
+    data = np.concatenate(blocks, axis=1)
     with Path(path).open("w", newline="", encoding="utf-8") as fh:
         if unit_note:
             fh.write(f"# unit_note: {' '.join(unit_note.split())}\n")
-        pd.DataFrame(cols).to_csv(fh, index=False, float_format="%.17g", lineterminator="\n")
+        fh.write(",".join(names) + "\n")
+        for a in range(0, len(data), 4096):
+            fh.write("".join(",".join(map(repr, row)) + "\n"
+                             for row in data[a:a + 4096].tolist()))
 
 
 def write_messages(path: Path, fmt: str, joint_states: Iterable[JointStateMessage],
@@ -201,6 +211,63 @@ def write_messages(path: Path, fmt: str, joint_states: Iterable[JointStateMessag
             note = sink.add(UNIT_NOTE_TOPIC, msgdefs.STRING)
             sink.write(note, first if first is not None else 1, codec.encode_string(wire,
                                                                                     unit_note))
+
+
+def _write_fast(path: Path, fmt: str, chunk: LogChunk, joints: Sequence[str], unit_note: str,
+                log_delay: float, block: int = 8192) -> None:
+    """write_log for one message per sample: messages serialised block-wise with numpy."""
+    ros1 = fmt == "ros1"
+    wire = "ros1" if ros1 else "cdr"
+    layout = "ros1" if ros1 else "humble"
+    names = tuple(joints)
+    delay = _ns(log_delay)
+    des = [chunk.desired_position, chunk.desired_velocity, chunk.desired_acceleration]
+    has_des = any(d is not None for d in des)
+    with _sink(Path(path), fmt) as sink:
+        js_conn = sink.add(JOINT_STATES_TOPIC, msgdefs.JOINT_STATE)
+        ctrl_conn = sink.add(ROS1_CONTROLLER_TOPIC if ros1 else ROS2_CONTROLLER_TOPIC,
+                             msgdefs.CONTROLLER_STATE) if has_des else None
+        n_ctrl = 0
+        for a in range(0, len(chunk), block):
+            b = min(a + block, len(chunk))
+            stamps = np.rint(np.asarray(chunk.t[a:b], np.float64) * 1e9).astype(np.int64)
+            stamps[stamps == 0] = 1  # a zero stamp means "unset" in ROS
+            vel = chunk.velocity[a:b]
+            has_v = np.asarray(np.isfinite(vel).any(axis=1), dtype=bool)
+            raws: list[bytes] = [b""] * (b - a)
+            for mask, v in ((has_v, vel), (~has_v, None)):
+                idx = np.flatnonzero(mask)
+                if len(idx):
+                    enc = codec.encode_joint_states(
+                        wire, stamps[idx], names, chunk.position[a:b][idx],
+                        None if v is None else v[idx], chunk.effort[a:b][idx], seq0=a)
+                    for k, raw in zip(idx.tolist(), enc, strict=True):
+                        raws[k] = raw
+            ctrl: dict[int, bytes] = {}
+            if ctrl_conn is not None:
+                rows = [d[a:b] if d is not None else None for d in des]
+                fin = np.zeros(b - a, dtype=bool)
+                for d_rows in rows:
+                    if d_rows is not None:
+                        fin |= np.asarray(np.isfinite(d_rows).any(axis=1))
+                idx = np.flatnonzero(fin)
+                act_v = np.where(has_v[:, None], vel, np.nan)
+                enc = codec.encode_controller_states(
+                    wire, layout, stamps[idx], names, [r[idx] if r is not None else None
+                                                       for r in rows],
+                    [chunk.position[a:b][idx], act_v[idx], None], seq0=n_ctrl)
+                n_ctrl += len(idx)
+                ctrl = dict(zip(idx.tolist(), enc, strict=True))
+            for j in range(b - a):
+                t_log = int(stamps[j]) + delay
+                sink.write(js_conn, t_log, raws[j])
+                c = ctrl.get(j)
+                if c is not None:
+                    sink.write(ctrl_conn, t_log, c)
+        if unit_note:
+            note = sink.add(UNIT_NOTE_TOPIC, msgdefs.STRING)
+            first = _ns(chunk.t[0]) + delay if len(chunk) else 1
+            sink.write(note, first, codec.encode_string(wire, unit_note))
 
 
 class _Sink:
@@ -265,14 +332,14 @@ class _Sink:
             w.add_message(conn, log_ns, raw, log_ns)
         else:
             assert isinstance(conn, Connection)
-            w.write(conn, log_ns, raw)  # type: ignore[union-attr]
+            w.write(conn, log_ns, raw)  # type: ignore[attr-defined]
 
     def __exit__(self, *exc: object) -> None:
         from mcap.writer import Writer as McapWriter
 
         w = self._w
         if isinstance(w, McapWriter):
-            w.finish()
+            w.finish()  # type: ignore[no-untyped-call]
         elif w is not None:
             w.close()  # type: ignore[attr-defined]
         if self._fh is not None:

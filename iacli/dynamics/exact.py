@@ -262,10 +262,8 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False,
         gmax, cmax = box_max_quadratic(ym, yh, q, lo, hi)
         gmin_neg, cmin = box_max_quadratic(-ym, -yh, -q, lo, hi)
     else:
-        plan = _plan_of(body)
-        coef = plan.weights @ np.ascontiguousarray(y)
-        gmax = plan_max(plan, coef) if side != "lower" else nan
-        gmin_neg = plan_max(plan, -coef) if side != "upper" else nan
+        gmax = _com_max(body, y, 1.0) if side != "lower" else nan
+        gmin_neg = _com_max(body, y, -1.0) if side != "upper" else nan
     gmin = -gmin_neg
     m_lo, m_hi = body.mass.lo, body.mass.hi
     up_mc = np.maximum(m_hi * gmax, m_lo * gmax)
@@ -299,6 +297,79 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False,
         out.args_upper = (mu, cmax, iu)
         out.args_lower = (ml, cmin, il)
     return out
+
+
+def _com_max(body: BodyBox, y: FloatArray, sign: float) -> FloatArray:
+    """``max_c sign * g(c)`` over the body's COM box, ``g = y0 + yh . c + c^T Q c`` (N,).
+
+    Screen first: where every partial derivative keeps its sign over the box
+    (``|b_k| > 2 sum_l |Q_kl| r_l`` with ``b = yh + 2 Q c0`` at the centre ``c0``), ``g`` is
+    monotone in each coordinate and the maximum is at the vertex ``c0 + sign(b) r``; the
+    other rows (a stationary point may be inside a face or the box) get the exact KKT
+    enumeration of :func:`plan_max`.
+    """
+    lo, hi = body.com[:, 0], body.com[:, 1]
+    c0 = 0.5 * (lo + hi)
+    r = 0.5 * (hi - lo)
+    ys = sign * y
+    q = _quad_q(ys[4:10])
+    qa = np.abs(q)
+    out = np.empty(y.shape[1])
+    vert = np.empty((3, y.shape[1]))
+    mono = np.ones(y.shape[1], dtype=bool)
+    for k in range(3):
+        bk = ys[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2])
+        bound = 2.0 * (qa[k, 0] * r[0] + qa[k, 1] * r[1] + qa[k, 2] * r[2])
+        if r[k] > 0:
+            mono &= np.abs(bk) > bound * (1.0 + 1e-9) + 1e-300
+        vert[k] = c0[k] + np.where(bk >= 0, r[k], -r[k])
+    out[mono] = _gval(ys[0][mono], ys[1:4][:, mono], q[:, :, mono], vert[:, mono])
+    rest = ~mono
+    if rest.any():
+        plan = _plan_of(body)
+        out[rest] = plan_max(plan, plan.weights @ np.ascontiguousarray(ys[:, rest]))
+    return out
+
+
+def _body_enclosure(body: BodyBox, y: FloatArray, hull: tuple[FloatArray, FloatArray]
+                    ) -> tuple[FloatArray, FloatArray]:
+    """A sound enclosure (lo, hi) (N,) of ``y . pi`` over the body's box, cheaper than
+    :func:`body_extremes`: the intersection of the parameter-hull form ``y . pc +- |y| . pr``
+    and the centred form ``m (g(c0) +- R) + [I_c part]`` with ``g(c) = y0 + yh . c + c^T Q c``
+    and ``R = sum |b_k| r_k + sum |Q_kl| r_k r_l``, ``b = yh + 2 Q c0`` (the centred form
+    keeps the coupling of mass and COM that the per-entry hull loses). Callers widen it
+    for rounding."""
+    pc, pr = hull
+    cen = pc @ y
+    rad = pr @ np.abs(y)
+    lo_h, hi_h = cen - rad, cen + rad
+    lo_c3, hi_c3 = body.com[:, 0], body.com[:, 1]
+    c0 = 0.5 * (lo_c3 + hi_c3)
+    r = 0.5 * (hi_c3 - lo_c3)
+    q = _quad_q(y[4:10])
+    g0 = _gval(y[0], y[1:4], q, np.broadcast_to(c0[:, None], (3, y.shape[1])))
+    big_r = np.zeros(y.shape[1])
+    for k in range(3):
+        bk = y[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2])
+        big_r += np.abs(bk) * r[k]
+        for m in range(3):
+            big_r += np.abs(q[k, m]) * (r[k] * r[m])
+    m_lo, m_hi = body.mass.lo, body.mass.hi
+    glo, ghi = g0 - big_r, g0 + big_r
+    lo_m = np.minimum(m_lo * glo, m_hi * glo)
+    hi_m = np.maximum(m_lo * ghi, m_hi * ghi)
+    yi = y[4:10]
+    if body.ic_box is None:
+        assert body.inertia_scale is not None
+        h = body.ic_ref @ yi
+        s_lo, s_hi = body.inertia_scale.lo, body.inertia_scale.hi
+        lo_i, hi_i = np.minimum(s_lo * h, s_hi * h), np.maximum(s_lo * h, s_hi * h)
+    else:
+        mid = 0.5 * (body.ic_box[:, 0] + body.ic_box[:, 1])
+        rd = 0.5 * (body.ic_box[:, 1] - body.ic_box[:, 0])
+        ci, si = mid @ yi, rd @ np.abs(yi)
+        lo_i, hi_i = ci - si, ci + si
+    return np.maximum(lo_h, lo_m + lo_i), np.minimum(hi_h, hi_m + hi_i)
 
 
 _HULLS: dict[tuple[float, ...], tuple[FloatArray, FloatArray]] = {}
@@ -570,16 +641,19 @@ def _interval_qdd(
     contrib: list[FloatArray] = []
     fixed: list[FloatArray] = []
     for j, dj in zip(qdd_joints, derivs, strict=False):
-        cen = dj.rest.copy()
-        rad = np.zeros((n, t))
-        for bi in range(len(bodies)):
-            pc, pr = hulls[bi]
-            cen += np.einsum("ipt,p->it", dj.ys[bi], pc)
-            rad += np.einsum("ipt,p->it", np.abs(dj.ys[bi]), pr)
-        cen[j] += 0.5 * (jb.rotor[j, 0] + jb.rotor[j, 1])
-        rad[j] += 0.5 * (jb.rotor[j, 1] - jb.rotor[j, 0])
-        safety = 1e-9 * (np.abs(cen) + rad)
-        a_lo, b_hi = cen - rad - safety, cen + rad + safety
+        a_lo = dj.rest.copy()
+        b_hi = dj.rest.copy()
+        mag = np.abs(dj.rest)
+        for bi, body in enumerate(bodies):
+            lo_b, hi_b = _body_enclosure(body, _flat(dj.ys[bi]), hulls[bi])
+            a_lo += lo_b.reshape(n, t)
+            b_hi += hi_b.reshape(n, t)
+            mag += np.maximum(np.abs(lo_b), np.abs(hi_b)).reshape(n, t)
+        a_lo[j] += jb.rotor[j, 0]
+        b_hi[j] += jb.rotor[j, 1]
+        safety = 1e-9 * (mag + abs(jb.rotor[j, 1]))
+        a_lo, b_hi = a_lo - safety, b_hi + safety
+        cen = 0.5 * (a_lo + b_hi)
         fixed.append(np.where(cen >= 0, 1.0, -1.0))
         contrib.append(np.where((a_lo < 0) & (b_hi > 0),
                                 2.0 * qr[j] * np.minimum(-a_lo, b_hi), 0.0))

@@ -107,23 +107,36 @@ def simulated_figures(model: object) -> None:
     print("\nsimulated samples (samples/lwa4p/detect, exact):")
     det = Detector(model, "exact")  # type: ignore[arg-type]
     cfg = model.config  # type: ignore[attr-defined]
-    for entry in truth.get("logs", []):
-        path = base / entry["file"]
-        res = det.run(open_log(path, log_spec(cfg)))
-        spans = [(c["t_start"], c["t_end"]) for c in entry.get("collisions", [])]
-        found, delays = 0, []
-        false_alarms = 0
-        for e in res.events:
-            if not any(a - 0.01 <= e.t_start <= b + 0.5 for a, b in spans):
-                false_alarms += 1
-        for a, b in spans:
-            hit = [e for e in res.events if a - 0.01 <= e.t_start <= b + 0.5]
-            if hit:
-                found += 1
-                delays.append(hit[0].t_start - a)
-        print(f"  {entry['file']:<28} collisions {len(spans)}, detected {found}, "
-              f"delays {', '.join(f'{1e3 * d:.0f} ms' for d in delays) or '-'}, "
-              f"false alarms {false_alarms}, events {len(res.events)}")
+    for stem, entry in truth.get("logs", {}).items():
+        for fname in entry["files"]:
+            path = base / fname
+            res = det.run(open_log(path, log_spec(cfg)))
+            spans = [(c["t_start"], c["t_end"]) for c in entry.get("collisions", [])]
+            delays = []
+            for a, b in spans:
+                hit = [e for e in res.events if a <= e.t_start <= b + 0.5]
+                if hit:
+                    delays.append(hit[0].t_start - a)
+            false_alarms = sum(1 for e in res.events
+                               if not any(a <= e.t_start <= b + 0.5 for a, b in spans))
+            print(f"  {fname:<24} collisions {len(spans)}, detected {len(delays)}, delays "
+                  f"{', '.join(f'{1e3 * d:.0f} ms' for d in delays) or '-'}, false alarms "
+                  f"{false_alarms}, events {len(res.events)} ({stem})")
+    print("  free-motion simulations (iacli.simulation, 6 s each), exact:")
+    from iacli.simulation import simulate
+
+    alarms = samples = 0
+    for seed in range(6):
+        for mode in ("random", "vertex", "nominal"):
+            sim = simulate(cfg, duration=6.0, seed=100 + seed, true_params=mode, t0=1.0,
+                           model=model)  # type: ignore[arg-type]
+            from iacli.logs.base import MemoryLog
+
+            res = det.run(MemoryLog(sim.log))
+            alarms += len(res.events)
+            samples += res.samples
+    print(f"    18 logs (seeds 100-105 x random/vertex/nominal parameters), {samples} samples: "
+          f"{alarms} false alarms")
 
 
 def main() -> None:

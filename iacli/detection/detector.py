@@ -109,7 +109,16 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_init(cfg: Config) -> None:
+    from threadpoolctl import threadpool_limits
+
+    _WORKER["limits"] = threadpool_limits(1)
     _WORKER["model"] = build_model(cfg)
+
+
+def _pool(jobs: int, cfg: Config) -> ProcessPoolExecutor:
+    """Worker processes, each limited to one BLAS thread (``jobs`` workers must not each
+    start a BLAS thread per core: on 2 cores that made ``--jobs 2`` no faster)."""
+    return ProcessPoolExecutor(jobs, initializer=_worker_init, initargs=(cfg,))
 
 
 def _envelope_job(args: tuple[Any, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -170,8 +179,7 @@ class Detector:
         width_sum = np.zeros(n)
         width_min = np.full(n, np.inf)
         first_t = last_t = math.nan
-        pool = (ProcessPoolExecutor(self.jobs, initializer=_worker_init,
-                                    initargs=(self.cfg,)) if self.jobs > 1 else None)
+        pool = _pool(self.jobs, self.cfg) if self.jobs > 1 else None
         pending: deque[tuple[_Prepared, Future[Any] | tuple[Any, ...]]] = deque()
 
         def envelope(p: _Prepared) -> Future[Any] | tuple[Any, ...]:

@@ -193,6 +193,69 @@ def test_codecs_match_rosbags(fmt: str) -> None:
             [pos[i], np.empty(0), eff[i]], [vel[i], eff[i], np.empty(0)], seq=3 + i)
 
 
+
+@pytest.mark.parametrize("layout", msgdefs.ROS2_LAYOUT_ORDER)
+def test_batched_controller_codec_matches_rosbags(layout: str) -> None:
+    """Batched CDR controller-state decoding (Batch + controller_parser, as the readers use
+    it) gives rosbags' deserialised desired point for every control_msgs layout (Foxy
+    desired/actual, Humble, Iron, Jazzy): 0-7 joints, empty arrays, runs of one layout."""
+    from iacli.logs.bagio import controller_fields
+
+    store = msgdefs.ros2_typestore(layout)
+    T = store.types
+    fields = store.fielddefs[msgdefs.CONTROLLER_STATE][1]
+    points = [f[0] for f in fields if f[1][1] == "trajectory_msgs/msg/JointTrajectoryPoint"]
+    parse = codec.controller_parser("cdr", points)
+    batch = codec.Batch("cdr", parse)
+    P, D = T["trajectory_msgs/msg/JointTrajectoryPoint"], T["builtin_interfaces/msg/Duration"]
+    md = T["trajectory_msgs/msg/MultiDOFJointTrajectoryPoint"](
+        transforms=[], velocities=[], accelerations=[], time_from_start=D(sec=0, nanosec=0))
+    rng = np.random.default_rng(7)
+    ref = []
+    for i in range(400):
+        if i % 5 == 0:  # a new layout every 5 messages
+            names, _a, fid, _st, _h, _m = _ros_msgs(store, "cdr", rng, i)
+            n = len(names)
+            sizes = {f: [n if rng.random() < 0.7 else 0 for _ in range(4)] for f in points}
+        st = int(rng.integers(0, 2**31)) * 10**9 + int(rng.integers(0, 10**9))
+        hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+            sec=st // 10**9, nanosec=st % 10**9), frame_id=fid)
+        kw: dict[str, Any] = {}
+        for name, desc in fields:
+            if name == "header":
+                kw[name] = hdr
+            elif name == "joint_names":
+                kw[name] = names
+            elif desc[1] == "trajectory_msgs/msg/JointTrajectoryPoint":
+                a = [rng.normal(size=k) for k in sizes[name]]
+                kw[name] = P(positions=a[0], velocities=a[1], accelerations=a[2], effort=a[3],
+                             time_from_start=D(sec=int(rng.integers(0, 9)), nanosec=5))
+            elif desc[1] == "trajectory_msgs/msg/MultiDOFJointTrajectoryPoint":
+                kw[name] = md
+            elif desc[0].name == "SEQUENCE":
+                kw[name] = []
+            else:
+                kw[name] = float(rng.normal())
+        raw = bytes(store.serialize_cdr(T[msgdefs.CONTROLLER_STATE](**kw),
+                                        msgdefs.CONTROLLER_STATE))
+        want = controller_fields(store.deserialize_cdr(raw, msgdefs.CONTROLLER_STATE))
+        got = parse(raw)[1]
+        assert got[:2] == want[:2]
+        assert all(np.array_equal(x, y) for x, y in zip(got[2:], want[2:], strict=True))
+        batch.add_raw(raw, i, i)
+        ref.append(want)
+    assert not batch.bad
+    k = 0
+    for run in batch.runs():
+        for j in range(len(run)):
+            st, nm, dp, dv, da = ref[k]
+            k += 1
+            assert run.stamp_ns[j] == st and run.names == nm
+            for x, y in zip((run.position[j], run.velocity[j], run.effort[j]), (dp, dv, da),
+                            strict=True):
+                assert np.array_equal(x, y)
+    assert k == len(ref)
+
 def test_control_msgs_definitions() -> None:
     """control_msgs registered from .msg text: ROS 1 md5 and the ROS 2 layouts' fields."""
     ros1 = msgdefs.ros1_typestore()
@@ -814,3 +877,61 @@ def test_compressed_ros1_bag(tmp_path: Path, comp: str) -> None:
     got, rep = read(path)
     assert rep.truncated and rep.lost and 0 < rep.samples < 2000
     assert np.array_equal(got["position"], ch.position[: rep.samples])
+
+
+@pytest.mark.parametrize("case", ["plain", "zstd", "jitter", "overlap", "message-zstd"])
+def test_rosbag2_mcap_fast_messages_match_rosbags(tmp_path: Path, case: str) -> None:
+    """iacli's MCAP chunk loop for rosbag2 bags yields exactly what rosbags'
+    ``Reader.messages`` does (order, log times, bytes), for the directory and its storage
+    file; overlapping chunks and per-message compression are left to rosbags."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
+    from rosbags.rosbag2 import Reader as Reader2
+    from rosbags.rosbag2 import Writer as Writer2
+
+    from iacli.logs.rosbag import RosbagsSource, _mcap_storages
+
+    rng = np.random.default_rng(len(case))
+    d = tmp_path / "bag"
+    w = Writer2(d, version=8, storage_plugin=StoragePlugin.MCAP)
+    if case in ("zstd", "jitter", "overlap"):
+        w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    elif case == "message-zstd":
+        w.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+    store = msgdefs.ros2_typestore("humble")
+    n = 3000  # ~1.3 kB a pair: 4 chunks of 1 MB
+    with w:
+        cj = w.add_connection("/joint_states", msgdefs.JOINT_STATE, typestore=store)
+        cc = w.add_connection("/arm/controller_state", msgdefs.CONTROLLER_STATE,
+                              typestore=store)
+        cs = w.add_connection("/other", msgdefs.STRING, typestore=store)
+        for i in range(n):
+            ns = 10**9 + (i // 3) * MS  # repeated log times
+            if case == "jitter" and 100 <= i < 500 and i % 7 == 3:
+                ns -= 2 * MS  # out of order inside the first chunk (~700 pairs)
+            if case == "overlap" and i == n - 1:
+                ns = 10**9  # the last chunk overlaps all others in time
+            v = rng.normal(size=(3, 6))
+            w.write(cj, ns, codec.encode_joint_state("cdr", ns, JOINTS, *v))
+            w.write(cc, ns, codec.encode_controller_state(
+                "cdr", "humble", ns, JOINTS, list(v), list(v)))
+            if i % 100 == 0:
+                w.write(cs, ns, codec.encode_string("cdr", f"s{i}"))
+    for path in (d, d / "bag.mcap"):
+        for topics in (["/joint_states"], ["/arm/controller_state"],
+                       ["/joint_states", "/arm/controller_state", "/other"]):
+            with Reader2(path) as r:
+                want = [(c.topic, t, bytes(raw)) for c, t, raw in r.messages(
+                    connections=[c for c in r.connections if c.topic in topics])]
+            src = RosbagsSource([path], ros1=False)
+            try:
+                mine = [c for c in src.conns if c.topic in topics]
+                got = [(c.topic, t, bytes(raw)) for c, t, raw in src.messages(mine)]
+                r0 = src.readers[0]
+                fast = _mcap_storages(r0, [c.handle[1] for c in mine])
+            finally:
+                src.close()
+            assert len(got) == len(want) and got == want, (path, topics)
+            if case in ("plain", "zstd", "jitter"):
+                assert fast is not None and fast, (path, topics)
+            if case in ("overlap", "message-zstd") and (path == d or case == "overlap"):
+                assert fast is None, (path, topics)

@@ -375,6 +375,7 @@ class BagReader:
         try:
             conns = self._conns(src, self.ctrl_topic or "", msgdefs.CONTROLLER_STATE)
             batch: codec.Batch | None = None
+            fast_conn: Conn | None = None  # last connection whose messages take add_raw
             no = 0
             it = src.messages(conns) if conns else iter(())
             while True:
@@ -389,14 +390,19 @@ class BagReader:
                     break
                 conn, log_ns, raw = item
                 try:
-                    parser = self._ctrl_parser(conn, raw)
-                    if batch is None:
-                        batch = codec.Batch(conn.encoding, parser)
-                    if parser is not None and parser is batch.parse:
+                    if batch is not None and conn is fast_conn:  # the common case
                         batch.add_raw(raw, log_ns, no)
                     else:
-                        stamp, names, p, v, a = self._ctrl_decode(conn, raw)
-                        batch.add_decoded(stamp, log_ns, no, names, p, v, a)
+                        parser = self._ctrl_parser(conn, raw)
+                        if batch is None:
+                            batch = codec.Batch(conn.encoding, parser)
+                        fast_conn = None
+                        if parser is not None and parser is batch.parse:
+                            fast_conn = conn
+                            batch.add_raw(raw, log_ns, no)
+                        else:
+                            stamp, names, p, v, a = self._ctrl_decode(conn, raw)
+                            batch.add_decoded(stamp, log_ns, no, names, p, v, a)
                 except Exception:
                     self.report.skip("undecodable controller state", 1, (float("nan"), no))
                 no += 1

@@ -146,11 +146,11 @@ def controller_parser(fmt: str, points: Sequence[str]) -> Parser:
     ``joint_names``, in order (``("desired", "actual", "error")``, or Humble's
     ``("reference", "feedback", "error", "output", "desired", "actual")``); later fields
     are not read. The desired point is ``reference`` when it has positions, else
-    ``desired``.
+    ``desired`` when it has, else ``reference`` (as :func:`iacli.logs.bagio.controller_fields`).
     """
     cdr = fmt == "cdr"
     order = tuple(points)
-    want = [order.index(p) for p in ("reference", "desired") if p in order]
+    want = [order.index(p) for p in ("reference", "desired") if p in order]  # preference
     if not want:
         raise ValueError("no reference/desired field")
     last = max(want)
@@ -159,15 +159,18 @@ def controller_parser(fmt: str, points: Sequence[str]) -> Parser:
         try:
             w = _Walk(raw, cdr)
             stamp, names = w.head()
-            best: list[tuple[int, int]] | None = None
+            found: dict[int, list[tuple[int, int]]] = {}
             for i in range(last + 1):
                 spans = [w.array() for _ in range(4)]
                 w.skip(8)  # time_from_start
-                if i in want and (best is None or best[0][1] == 0):
-                    best = spans[:3]
-                    if best[0][1]:  # a point with positions: later fields are not needed
-                        break
-            assert best is not None
+                if i in want:
+                    found[i] = spans[:3]
+                    if spans[0][1] and all(j in found for j in want[:want.index(i)]):
+                        break  # the preferred point with positions: the rest is not needed
+            # like bagio.controller_fields: the first point (in preference order) with
+            # positions, else the first one
+            best = next((found[j] for j in want if j in found and found[j][0][1]),
+                        found[want[0]])
             vals = w.values(best)
         except (struct.error, UnicodeDecodeError, IndexError) as exc:
             raise ValueError(f"malformed JointTrajectoryControllerState ({exc})") from None

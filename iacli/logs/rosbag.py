@@ -2,7 +2,9 @@
 
 rosbag2 goes through rosbags' ``rosbag2.Reader`` (what ``AnyReader`` wraps), used directly
 so that type definitions are only parsed for the topics iacli reads: one unusable
-definition of an unrelated topic must not make a bag unreadable. ROS 1 bags are streamed
+definition of an unrelated topic must not make a bag unreadable; the messages of MCAP
+storage are taken out of the chunks by :func:`_mcap_messages` (rosbags' order and checks,
+~6x cheaper per message) unless chunks overlap in time. ROS 1 bags are streamed
 record by record by :class:`Ros1Scan` (rosbags' ``rosbag1.Reader`` holds an index entry
 per message: ~200 MB per million); their definitions go through rosbags' typestore.
 Fallbacks (docs/logs.md):
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import bz2
 import contextlib
+import itertools
 import logging
 import shutil
 import sqlite3
@@ -51,6 +54,7 @@ class RosbagsSource:
         from rosbags.rosbag1 import Reader as Reader1
         from rosbags.rosbag2 import Reader as Reader2
 
+        self.ros1 = ros1
         self.truncated = False
         self.lost: str | None = None
         self.readers: list[Any] = []
@@ -80,14 +84,127 @@ class RosbagsSource:
             if not mine:  # an empty list would select every connection
                 continue
             by = self._by_handle
-            for c, t, raw in r.messages(connections=mine):
-                yield by[id(c)], t, raw
+            fast = None if self.ros1 else _mcap_storages(r, mine)
+            if fast is None:
+                for c, t, raw in r.messages(connections=mine):
+                    yield by[id(c)], t, raw
+                continue
+            for storage, cmap in fast:
+                for c, t, raw in _mcap_messages(storage, cmap):
+                    yield by[id(c)], t, raw
 
     def close(self) -> None:
         for r in self.readers:
             with contextlib.suppress(Exception):
                 r.close()
         self.readers = []
+
+
+def _mcap_storages(reader: Any, conns: Sequence[Any]) -> list[tuple[Any, dict[int, Any]]] | None:
+    """The MCAP storages of an open rosbag2 ``Reader`` with, per storage, channel id ->
+    the reader's connection (rosbags' own matching), or None when :func:`_mcap_messages`
+    cannot reproduce rosbags' ``messages()`` (then rosbags is used)."""
+    from rosbags.rosbag2.reader import DirectoryReader
+    from rosbags.rosbag2.storage_mcap import McapReader
+
+    storage = getattr(reader, "storage", None)
+    if isinstance(storage, McapReader):
+        return [(storage, {c.id: c for c in conns})] if _mcap_plain(storage) else None
+    if not isinstance(storage, DirectoryReader) or \
+            storage.metadata.compression_mode == "message":
+        return None
+    out = []
+    for st in storage.storages:
+        if not isinstance(st, McapReader) or not _mcap_plain(st):
+            return None
+        cmap = {}
+        for x in st.connections:  # as DirectoryReader.messages matches them
+            y = next((y for y in conns if y.topic == x.topic and y.msgtype == x.msgtype
+                      and y.ext == x.ext
+                      and (not x.digest or not y.digest or y.digest == x.digest)), None)
+            if y is not None:
+                cmap[x.id] = y
+        if cmap:
+            out.append((st, cmap))
+    return out
+
+
+def _mcap_plain(storage: Any) -> bool:
+    """Chunked, known compressions, and chunks that follow one another in time and file
+    order (so rosbags' heap merge of the chunks is plain chunk order)."""
+    from rosbags.rosbag2.storage_mcap import DECOMPRESSORS
+
+    chunks = storage.chunks
+    if not chunks or storage.bio is None:
+        return False
+    if any(c.compression not in DECOMPRESSORS for c in chunks):
+        return False
+    order = sorted(chunks, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    end = -1
+    for a, b in itertools.pairwise(order):
+        end = max(end, a.message_end_time)
+        if b.message_start_time < end or b.chunk_start_offset <= a.chunk_start_offset:
+            return False
+    return True
+
+
+_MCAP_REC = struct.Struct("<BQ")
+_MCAP_MSG = struct.Struct("<HIQQ")
+
+
+def _mcap_messages(storage: Any, cmap: dict[int, Any]) -> Iterator[tuple[Any, int, bytes]]:
+    """What rosbags' ``McapReader.messages(connections)`` yields (chunks selected,
+    decompressed and CRC-checked the same way; messages outside a chunk's time range
+    dropped; each chunk stably sorted by log time), with a flat record loop instead of
+    one BytesIO and one generator step per record: ~1 us instead of ~6 us a message."""
+    from rosbags.rosbag2.errors import ReaderError
+    from rosbags.rosbag2.storage_mcap import decompress
+
+    bio = storage.bio
+    chunks = sorted((c for c in storage.chunks
+                     if any(c.channel_count.get(cid, 0) for cid in cmap)),
+                    key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    rec, msg = _MCAP_REC.unpack_from, _MCAP_MSG.unpack_from
+    for chunk in chunks:
+        bio.seek(chunk.chunk_start_offset + 9 + 24)
+        crc = _U32.unpack(_read_exact(bio, 4, ReaderError))[0]
+        bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
+        data = _read_exact(bio, chunk.compressed_size, ReaderError)
+        body = decompress(data, chunk.compression, chunk.uncompressed_size, crc)
+        lo, hi = chunk.message_start_time, chunk.message_end_time
+        out: list[tuple[Any, int, bytes]] = []
+        pos, n = 0, chunk.uncompressed_size
+        last, ordered = lo, True
+        while pos < n:
+            if pos + 9 > n:
+                raise ReaderError(f"Truncated record at offset {pos}.")
+            op, length = rec(body, pos)
+            end = pos + 9 + length
+            if end > n:
+                raise ReaderError(f"Truncated record at offset {pos}.")
+            if op == 0x05:
+                if length < 22:
+                    raise ReaderError(f"Invalid message record length {length}.")
+                cid, _seq, t, _pub = msg(body, pos + 9)
+                conn = cmap.get(cid)
+                if conn is not None and lo <= t <= hi:
+                    out.append((conn, t, body[pos + 31:end]))
+                    if t < last:
+                        ordered = False
+                    last = t
+            pos = end
+        if not ordered:
+            out.sort(key=lambda m: m[1])
+        yield from out
+
+
+def _read_exact(bio: BinaryIO, size: int, error: type[Exception]) -> bytes:
+    at = bio.tell()
+    data = bio.read(size)
+    if len(data) != size:
+        raise error(f"Truncated record at offset {at}: expected {size} bytes, got "
+                    f"{len(data)}.")
+    return data
 
 
 # -- ROS 1 record scanner (salvage) -------------------------------------------------------

@@ -788,6 +788,8 @@ def test_third_party_ros1_bag() -> None:
     got, rep = read(third("plotjuggler/fake_joint_state.bag"), FAKE)
     assert rep.format == "ros1" and rep.topics == {"joint_states": "/fake_joints_state"}
     assert rep.samples == 2725 and not rep.skipped and not rep.gaps
+    # the real bag has zero padding before its index: complete, not truncated
+    assert not rep.truncated and rep.lost is None
     assert not got["effort"].any() and not got["velocity"].any()
     assert np.all(np.diff(got["t"]) > 0)
     assert got["t"][0] == pytest.approx(1486559106.139644064, abs=1e-6)

@@ -371,6 +371,8 @@ class Ros1Scan:
                     self._cut(start)
                 return
             hl = struct.unpack("<I", lenb)[0]
+            if hl == 0 and self._zero_padding(fh, start):
+                return      # zero padding before the index (seen in real bags): no record
             if hl > 1 << 24:
                 raise LogError(f"{self.path}: damaged record header at byte {start}")
             hb = fh.read(hl)
@@ -394,9 +396,26 @@ class Ros1Scan:
                 return
             yield head, data, fh.tell()
 
+    def _zero_padding(self, fh: BinaryIO, start: int) -> bool:
+        """True if only zero bytes follow ``start`` up to the index (or the end of the file);
+        ``fh`` is then left at that point."""
+        stop = self.index_pos if start < self.index_pos <= self.size else self.size
+        if stop - start > 1 << 20:
+            return False
+        fh.seek(start)
+        rest = fh.read(stop - start)
+        if rest.count(0) != len(rest):
+            fh.seek(start + 4)
+            return False
+        return True
+
     def _cut(self, at: int) -> None:
         self.truncated = True
-        if self.index_pos > at:
+        if self.index_pos > self.size:
+            self.lost = (f"{self.index_pos - self.size} bytes of message data (the file ends "
+                         f"at byte {self.size}, inside the record at byte {at}; its index "
+                         f"would start at byte {self.index_pos})")
+        elif self.index_pos > at:
             self.lost = f"{self.index_pos - at} bytes of message data (file cut at byte " \
                         f"{at}, its index starts at byte {self.index_pos})"
         else:

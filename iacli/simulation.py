@@ -431,9 +431,14 @@ def _position_range(cfg: Config, joint: str) -> tuple[float, float]:
     return float(uj.lower), float(uj.upper)
 
 
+PIECE_S = 10.0
+"""Long motions are drawn as rest-to-rest pieces of about this many seconds (a single draw
+of many segments is rejected too often)."""
+
+
 def random_motion(cfg: Config, rng: np.random.Generator, samples: int, dt: float,
                   settings: MotionSettings | None = None, *,
-                  model: RobotModel | None = None) -> Motion:
+                  model: RobotModel | None = None, start: FloatArray | None = None) -> Motion:
     """A smooth random motion of ``samples`` points every ``dt`` s, at rest at both ends.
 
     Quintic segments (:func:`~iacli.trajectory.waypoint_trajectory`) through random
@@ -446,6 +451,8 @@ def random_motion(cfg: Config, rng: np.random.Generator, samples: int, dt: float
     """
     ms = settings or MotionSettings()
     total = (samples - 1) * dt
+    if total > 1.5 * PIECE_S:
+        return _piecewise_motion(cfg, rng, samples, dt, ms, model, start)
     ranges = np.array([_position_range(cfg, j) for j in cfg.joints])
     mid = ranges.mean(axis=1)
     half = 0.5 * ms.span * (ranges[:, 1] - ranges[:, 0])
@@ -462,7 +469,8 @@ def random_motion(cfg: Config, rng: np.random.Generator, samples: int, dt: float
             durs.append(float(rng.uniform(seg_lo, max(seg_lo, ms.segment[1]))))
         durs[-1] = min(durs[-1], moving - sum(durs[:-1]))
         lo, hi = mid - half, mid + half
-        wps = [_pose(cfg, rm, limits, rng, lo, hi, ms.static_fraction)]
+        wps = [np.asarray(start, float) if start is not None else
+               _pose(cfg, rm, limits, rng, lo, hi, ms.static_fraction)]
         for d in durs:
             reach = np.minimum(ms.speed * d / 1.875, ms.max_step)  # quintic peak = 1.875 mean
             wps.append(_pose(cfg, rm, limits, rng, np.maximum(lo, wps[-1] - reach),
@@ -478,7 +486,37 @@ def random_motion(cfg: Config, rng: np.random.Generator, samples: int, dt: float
             continue
         return Motion(traj, all_wps, all_durs)
     raise SimulationError("could not draw a motion without fast velocity reversals and "
-                          "inside the actuator limits; change MotionSettings")
+                          "inside the actuator limits in 200 tries; try another seed "
+                          "(--seed) or slower motion settings (MotionSettings)")
+
+
+def _piecewise_motion(cfg: Config, rng: np.random.Generator, samples: int, dt: float,
+                      ms: MotionSettings, model: RobotModel | None,
+                      start: FloatArray | None) -> Motion:
+    """Rest-to-rest pieces of about :data:`PIECE_S` s, each starting where the last ended."""
+    steps = samples - 1
+    n_p = math.ceil(steps * dt / PIECE_S)
+    per = [steps // n_p + (1 if i < steps % n_p else 0) for i in range(n_p)]
+    times, qs, qds, qdds = [], [], [], []
+    wps: list[FloatArray] = []
+    durs: list[float] = []
+    offset = 0.0
+    pose = start
+    for k, st in enumerate(per):
+        mo = random_motion(cfg, rng, st + 1, dt, ms, model=model, start=pose)
+        tr = mo.trajectory
+        cut = 0 if k == 0 else 1          # the junction sample is the previous piece's last
+        times.append(tr.time[cut:] - tr.time[0] + offset)
+        qs.append(tr.q[cut:])
+        qds.append(tr.qd[cut:])
+        qdds.append(tr.qdd[cut:])
+        wps.extend(mo.waypoints if k == 0 else mo.waypoints[1:])
+        durs.extend(mo.durations.tolist())
+        offset += st * dt
+        pose = mo.waypoints[-1]
+    traj = Trajectory(np.concatenate(times), np.concatenate(qs), np.concatenate(qds),
+                      np.concatenate(qdds), cfg.joints)
+    return Motion(traj, np.array(wps), np.array(durs))
 
 
 def _pose(cfg: Config, rm: RobotModel | None, limits: tuple[Interval, ...] | None,

@@ -60,7 +60,7 @@ def detect(
     jobs: Annotated[int, typer.Option(
         "--jobs", "-j", min=1, help="Worker processes for the envelope.")] = 1,
     quiet: Annotated[bool, typer.Option("--quiet", "-q",
-                                        help="No progress line on stderr.")] = False,
+                                        help="No progress counter on stderr.")] = False,
     verbose: VerboseOpt = False,
 ) -> None:
     """Replay logs through the filtered interval collision detector.
@@ -68,7 +68,7 @@ def detect(
     A sample whose filtered signal (detection.signal: torque or current) leaves its
     filtered guaranteed envelope on any joint is a collision; in free motion inside the
     declared uncertainty no alarm is possible. Exit codes: 0 no collision, 1 collision
-    detected, 2 bad input.
+    detected, 2 bad input (including a log without a usable sample), 3 internal error.
     """
     _log_level(verbose)
     import json
@@ -92,6 +92,7 @@ def detect(
             raise ConfigError(f"{p}: log not found")
     det = Detector(build_model(cfg), method.value, jobs)
     reports: list[dict[str, Any]] = []
+    dirs: list[str] = []
     used: set[str] = set()
     for p in logs:
         sub = None
@@ -105,6 +106,7 @@ def detect(
                     name = f"{p.name}.{k}"
                 used.add(name)
                 sub = out / name
+        dirs.append(str(sub.relative_to(out)) if sub is not None and out is not None else "")
         prog = _Progress(p.name, not quiet)
         try:
             _, data = run_and_report(det, p, config, sub, prog)
@@ -117,14 +119,17 @@ def detect(
             typer.echo(events_table(data))
     collision = any(r["collision"] for r in reports)
     summary = {"command": "detect", "collision": collision,
-               "logs": [{"log": r["log"], "collision": r["collision"],
-                         "events": len(r["events"])} for r in reports]}
+               "logs": [{"log": r["log"], "report": name, "collision": r["collision"],
+                         "events": len(r["events"])} for r, name in zip(reports, dirs,
+                                                                         strict=True)]}
     if fmt is OutputFormat.json:
         typer.echo(json.dumps(json_safe(reports[0] if len(reports) == 1 else
                                         {**summary, "reports": reports}), indent=2,
                               allow_nan=False))
     if out is not None and len(logs) > 1:
         write_json(out / "summary.json", summary)
+    elif out is not None and (out / "summary.json").is_file():
+        (out / "summary.json").unlink()   # stale, from an earlier run with several logs
     if collision:
         raise typer.Exit(EXIT_COLLISION)
 

@@ -93,6 +93,7 @@ class DetectionResult:
     warnings: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
     duration_s: float = 0.0
+    t_first: float | None = None
 
     @property
     def collision(self) -> bool:
@@ -271,8 +272,19 @@ class Detector:
             res.width_mean = (width_sum / res.samples).tolist()
             res.width_min = width_min.tolist()
             res.duration_s = last_t - first_t
+            res.t_first = first_t
         res.accel_noise = state.noise_estimate()
         self._noise_warning(res)
+        note = reader.report.unit_note.lower()
+        if note:
+            says_current = "current" in note.split(";")[0]
+            if says_current != (self.unit == "current"):
+                res.warnings.append(
+                    f"the log's unit note says {reader.report.unit_note!r} but "
+                    f"detection.signal is {self.unit}: check the config")
+        if state.zero_velocity and state.moved:
+            res.warnings.append("the measured velocity is exactly 0 at every sample while the "
+                                "positions move: the log probably does not record velocity")
         for reason, count in state.skipped.items():
             res.skipped[reason] = res.skipped.get(reason, 0) + count
         res.elapsed_s = time.perf_counter() - t0
@@ -328,6 +340,11 @@ class Detector:
 
         q = np.asarray(arrays["position"], float)
         qd = np.asarray(arrays["velocity"], float)
+        if st.zero_velocity and np.any(np.nan_to_num(qd) != 0):
+            st.zero_velocity = False
+        if not st.moved and q.shape[0] > 1:
+            with np.errstate(invalid="ignore"):
+                st.moved = bool(np.any(np.ptp(q, axis=0) > 1e-6))
         # velocity: measured, else backward difference of positions
         if np.isnan(qd).any():
             dq = _backward_diff(q, st.last_q, dt, restart)
@@ -429,6 +446,8 @@ class _StreamState:
         self.source: str | None = None
         self.pending_restart = False
         self.pending_filter_restart = False
+        self.zero_velocity = True
+        self.moved = False
         self.steps: list[float] = []
         self.interruptions: list[tuple[float, float]] = []
         self.skipped: dict[str, int] = {}

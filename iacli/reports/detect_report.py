@@ -232,6 +232,7 @@ def result_dict(result: DetectionResult, inputs: dict[str, Path]) -> dict[str, A
         "gaps": [vars(g) for g in rep.gaps],
         "interruptions": [{"t_before": a, "t_after": b} for a, b in result.interruptions],
         "duration_s": result.duration_s,
+        "t_first": result.t_first,
         "method": result.method,
         "signal": {"unit": result.unit, "joints": list(result.joints)},
         "acceleration_source": result.acceleration_source,
@@ -325,7 +326,7 @@ def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None
         for i, e in enumerate(ev, 1):
             lines.append(f"| {i} | {e['t_start']:.3f} | {e['t_end']:.3f} | "
                          f"{', '.join(e['joints'])} | {e['peak_excess']:.4g} {unit} "
-                         f"({e['peak_joint']}) | {100 * e['peak_relative']:.1f} % |")
+                         f"({e['peak_joint']}) | {_pct(e['peak_relative']).strip()} % |")
         lines.append("")
     s = data["samples"]
     lines += ["## Input", "",
@@ -391,25 +392,38 @@ def run_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None
     return result, data
 
 
+def _pct(rel: float | None) -> str:
+    """A width ratio as a percentage, 7 characters (huge where the width is ~0)."""
+    if rel is None:
+        return "    inf"
+    return f"{100 * rel:>7.1f}" if rel < 100 else f"{100 * rel:>7.2g}"
+
+
 def events_table(data: dict[str, Any]) -> str:
     """Human-readable summary of one log's report (stdout of ``iacli detect``)."""
     unit = "A" if data["signal"]["unit"] == "current" else "N·m"
     ev = data["events"]
     s = data["samples"]
+    t0 = data.get("t_first") or 0.0
+    rel = abs(t0) > 1e5      # epoch stamps: show times from the first sample
     head = (f"{data['log']}: {'COLLISION' if ev else 'no collision'}, {len(ev)} event(s); "
             f"{s['processed']} samples in {data['duration_s']:.3f} s ({data['method']}, "
             f"acceleration from {data['acceleration_source']})")
     lines = [head]
+    if rel and ev:
+        lines.append(f"  times from the first sample, t0 = {t0:.6f} s")
     skipped = sum(s["skipped"].values())
     if skipped or s["truncated"] or data["gaps"]:
-        why = ", ".join(f"{k}: {v}" for k, v in s["skipped"].items()) or "-"
-        lines.append(f"  skipped {skipped} ({why}), gaps {len(data['gaps'])}, "
-                     f"truncated {'yes' if s['truncated'] else 'no'}")
+        why = f" ({', '.join(f'{k}: {v}' for k, v in s['skipped'].items())})" if skipped else ""
+        lost = f", {s['lost']} lost" if s["truncated"] and s["lost"] else ""
+        lines.append(f"  skipped {skipped}{why}, gaps {len(data['gaps'])}, "
+                     f"truncated {'yes' + lost if s['truncated'] else 'no'}")
     if ev:
         lines.append(f"  {'#':>3} {'start [s]':>10} {'end [s]':>10}  {'peak':>10} "
                      f"{'of width':>8}  {'at':<14} joints")
         for i, e in enumerate(ev, 1):
-            lines.append(f"  {i:>3} {e['t_start']:>10.3f} {e['t_end']:>10.3f}  "
-                         f"{e['peak_excess']:>8.4g} {unit:<3}{100 * e['peak_relative']:>6.1f} %  "
+            ts, te = (e["t_start"] - t0, e["t_end"] - t0) if rel else (e["t_start"], e["t_end"])
+            lines.append(f"  {i:>3} {ts:>10.3f} {te:>10.3f}  "
+                         f"{e['peak_excess']:>8.4g} {unit:<4}{_pct(e['peak_relative'])} %  "
                          f"{e['peak_joint']:<14} {', '.join(e['joints'])}")
     return "\n".join(lines)

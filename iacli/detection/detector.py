@@ -116,6 +116,15 @@ def _worker_init(cfg: Config) -> None:
     _WORKER["model"] = build_model(cfg)
 
 
+def _cpus() -> int:
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def _pool(jobs: int, cfg: Config) -> ProcessPoolExecutor:
     """Worker processes, each limited to one BLAS thread (``jobs`` workers must not each
     start a BLAS thread per core: on 2 cores that made ``--jobs 2`` no faster)."""
@@ -147,7 +156,8 @@ class Detector:
     """Streams logs through the envelope, the filter and the event builder.
 
     ``model``: built from the config; ``method`` ``"exact"`` or ``"ianea"``; ``jobs`` > 1
-    computes envelopes of consecutive chunks in worker processes (same results).
+    computes envelopes of consecutive chunks in worker processes (same results; started
+    from the second chunk on); ``jobs=0``: one per available CPU.
     """
 
     def __init__(self, model: RobotModel, method: str = "exact", jobs: int = 1,
@@ -156,7 +166,7 @@ class Detector:
         self.cfg: Config = model.config
         self.spec = self.cfg.detection
         self.method = method
-        self.jobs = max(1, jobs)
+        self.jobs = jobs if jobs > 0 else _cpus()
         self.chunk = chunk
         self.unit = self.spec.signal
         vel = self.cfg.limits.velocity
@@ -180,10 +190,15 @@ class Detector:
         width_sum = np.zeros(n)
         width_min = np.full(n, np.inf)
         first_t = last_t = math.nan
-        pool = _pool(self.jobs, self.cfg) if self.jobs > 1 else None
+        pool: ProcessPoolExecutor | None = None
         pending: deque[tuple[_Prepared, Future[Any] | tuple[Any, ...]]] = deque()
+        chunks = 0
 
         def envelope(p: _Prepared) -> Future[Any] | tuple[Any, ...]:
+            nonlocal pool, chunks
+            chunks += 1
+            if pool is None and self.jobs > 1 and chunks > 1:
+                pool = _pool(self.jobs, self.cfg)      # a log of one chunk needs no workers
             if pool is not None:
                 return pool.submit(_envelope_job, (p.q, p.qd, p.qdd, self.method, self.unit))
             with np.errstate(all="ignore"):     # non-finite rows are dropped below

@@ -171,7 +171,7 @@ def main() -> None:
         for n_s, lg in ((args.short, short), (args.samples, logs)):
             for fmt in ("csv", "ros2-mcap"):
                 mb, wall = peak_rss_mb([sys.executable, "-m", "iacli", "detect", str(CONFIG),
-                                        str(lg[fmt]), "--quiet"])
+                                        str(lg[fmt]), "--quiet", "--jobs", "1"])
                 print(f"  {fmt:<10} {n_s:>8} samples: {mb:7.1f} MB, {wall:6.1f} s wall")
     simulated_figures(model)
 

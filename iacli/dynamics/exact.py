@@ -262,8 +262,9 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False,
         gmax, cmax = box_max_quadratic(ym, yh, q, lo, hi)
         gmin_neg, cmin = box_max_quadratic(-ym, -yh, -q, lo, hi)
     else:
-        gmax = _com_max(body, y, 1.0) if side != "lower" else nan
-        gmin_neg = _com_max(body, y, -1.0) if side != "upper" else nan
+        up_g, lo_g = _com_max(body, y, side != "lower", side != "upper")
+        gmax = up_g if up_g is not None else nan
+        gmin_neg = lo_g if lo_g is not None else nan
     gmin = -gmin_neg
     m_lo, m_hi = body.mass.lo, body.mass.hi
     up_mc = np.maximum(m_hi * gmax, m_lo * gmax)
@@ -299,36 +300,55 @@ def body_extremes(body: BodyBox, y: FloatArray, want_args: bool = False,
     return out
 
 
-def _com_max(body: BodyBox, y: FloatArray, sign: float) -> FloatArray:
-    """``max_c sign * g(c)`` over the body's COM box, ``g = y0 + yh . c + c^T Q c`` (N,).
+def _com_max(body: BodyBox, y: FloatArray, upper: bool, lower: bool
+             ) -> tuple[FloatArray | None, FloatArray | None]:
+    """``max_c g(c)`` and ``max_c -g(c)`` (N,) over the body's COM box (each when asked),
+    ``g = y0 + yh . c + c^T Q c``.
 
     Screen first: where every partial derivative keeps its sign over the box
-    (``|b_k| > 2 sum_l |Q_kl| r_l`` with ``b = yh + 2 Q c0`` at the centre ``c0``), ``g`` is
-    monotone in each coordinate and the maximum is at the vertex ``c0 + sign(b) r``; the
-    other rows (a stationary point may be inside a face or the box) get the exact KKT
-    enumeration of :func:`plan_max`.
+    (``|b_k| > 2 sum_l |Q_kl| r_l`` with ``b = yh + 2 Q c0`` at the centre ``c0``; the same
+    test for ``-g``), ``g`` is monotone in each coordinate and its maximum is at the vertex
+    ``c0 + sign(b) r`` (the minimum at the opposite one); the other rows (a stationary point
+    may lie inside a face or the box) get the exact KKT enumeration of :func:`plan_max`.
     """
+    plan = _plan_of(body)
+    n = y.shape[1]
+    if len(plan.patterns) < 9:
+        # at most one free COM coordinate: the KKT enumeration is as cheap as the screen
+        full = plan.weights @ np.ascontiguousarray(y)
+        return (plan_max(plan, full) if upper else None,
+                plan_max(plan, -full) if lower else None)
     lo, hi = body.com[:, 0], body.com[:, 1]
     c0 = 0.5 * (lo + hi)
     r = 0.5 * (hi - lo)
-    ys = sign * y
-    q = _quad_q(ys[4:10])
+    q = _quad_q(y[4:10])
     qa = np.abs(q)
-    out = np.empty(y.shape[1])
-    vert = np.empty((3, y.shape[1]))
-    mono = np.ones(y.shape[1], dtype=bool)
+    step = np.empty((3, n))
+    mono = np.ones(n, dtype=bool)
     for k in range(3):
-        bk = ys[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2])
+        bk = y[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2])
         bound = 2.0 * (qa[k, 0] * r[0] + qa[k, 1] * r[1] + qa[k, 2] * r[2])
         if r[k] > 0:
             mono &= np.abs(bk) > bound * (1.0 + 1e-9) + 1e-300
-        vert[k] = c0[k] + np.where(bk >= 0, r[k], -r[k])
-    out[mono] = _gval(ys[0][mono], ys[1:4][:, mono], q[:, :, mono], vert[:, mono])
-    rest = ~mono
-    if rest.any():
-        plan = _plan_of(body)
-        out[rest] = plan_max(plan, plan.weights @ np.ascontiguousarray(ys[:, rest]))
-    return out
+        step[k] = np.where(bk >= 0, r[k], -r[k])
+    idx = np.flatnonzero(mono)
+    rest = np.flatnonzero(~mono)
+    ym, yh, qm = y[0][idx], y[1:4][:, idx], q[:, :, idx]
+    coef: FloatArray | None = None
+    if rest.size:
+        coef = plan.weights @ np.ascontiguousarray(y[:, rest])
+    out: list[FloatArray | None] = []
+    for want, sgn in ((upper, 1.0), (lower, -1.0)):
+        if not want:
+            out.append(None)
+            continue
+        g = np.empty(n)
+        vert = c0[:, None] + sgn * step[:, idx]
+        g[idx] = sgn * _gval(ym, yh, qm, vert)
+        if coef is not None:
+            g[rest] = plan_max(plan, sgn * coef)
+        out.append(g)
+    return out[0], out[1]
 
 
 def _body_enclosure(body: BodyBox, y: FloatArray, hull: tuple[FloatArray, FloatArray]
@@ -441,6 +461,8 @@ def _mass_channels(model: RobotModel, poses: tuple[list[FloatArray], list[FloatA
     The magnitude bounds of the uncertain bodies' terms are folded into ``abs_rest``
     (``ys_abs`` is empty).
     """
+    if not qdd_joints:
+        return []
     chain = model.chain
     n = model.n
     rots, poss = poses

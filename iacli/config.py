@@ -168,7 +168,8 @@ class DetectionSpec:
     measured velocity) or ``"auto"`` (desired when the log has it). ``merge_gap`` s:
     events closer than this are merged. ``max_step``: a time step (s) above which the
     stream is treated as interrupted (the filter restarts); ``None``: ``gap_factor`` x
-    the median step.
+    the median step. ``max_joint_age`` s: with JointState messages carrying subsets of the
+    joints, a joint's last value is used for at most this long.
     """
 
     signal: str = "torque"
@@ -180,6 +181,7 @@ class DetectionSpec:
     merge_gap: float = 0.05
     gap_factor: float = 5.0
     max_step: float | None = None
+    max_joint_age: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -452,7 +454,7 @@ def _detection(ctx: _Ctx, obj: Any, tpa: tuple[Interval, ...] | None) -> Detecti
         return DetectionSpec()
     key = "detection"
     m = ctx.mapping(obj, key, ("signal", "acceleration", "filter", "topics", "time_source",
-                               "merge_gap", "gap_factor", "max_step"))
+                               "merge_gap", "gap_factor", "max_step", "max_joint_age"))
     signal = _choice(ctx, m, "signal", f"{key}.signal", ("torque", "current"), "torque")
     if signal == "current" and tpa is None:
         raise ctx.fail("motors.torque_per_amp", "missing, needed by detection.signal: current")
@@ -477,9 +479,10 @@ def _detection(ctx: _Ctx, obj: Any, tpa: tuple[Interval, ...] | None) -> Detecti
         raise ctx.fail(f"{key}.gap_factor", f"must be > 1, got {gap_factor:g}")
     max_step = (None if m.get("max_step") is None
                 else _positive(ctx, m["max_step"], f"{key}.max_step"))
+    max_age = _positive(ctx, m.get("max_joint_age", 0.1), f"{key}.max_joint_age")
     return DetectionSpec(signal, accel, _filter(ctx, m.get("filter")),
                          topics.get("joint_states"), controller, time_source, merge_gap,
-                         gap_factor, max_step)
+                         gap_factor, max_step, max_age)
 
 
 def _positions(ctx: _Ctx, obj: Any, key: str, n: int) -> tuple[float, ...]:

@@ -197,6 +197,9 @@ MUTATIONS = [
         "detection.topics.joint_states", "expected a topic name, got 3",
         id="detection-topic"),
     pytest.param(
+        lambda d: set_in(d, "detection.max_joint_age", 0), "detection.max_joint_age",
+        "must be > 0, got 0", id="detection-max-joint-age"),
+    pytest.param(
         lambda d: set_in(d, "detection.time_source", "wall"), "detection.time_source",
         "expected one of header, log, got 'wall'", id="detection-time-source"),
     pytest.param(

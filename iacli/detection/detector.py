@@ -510,7 +510,8 @@ def log_spec(cfg: Config) -> LogSpec:
     """The :class:`~iacli.logs.base.LogSpec` for this config's ``detection:`` section."""
     d = cfg.detection
     return LogSpec(cfg.joints, d.joint_states_topic, d.controller_topic,
-                   "log" if d.time_source == "log" else "header", d.gap_factor)
+                   "log" if d.time_source == "log" else "header", d.gap_factor,
+                   max_joint_age=d.max_joint_age)
 
 
 def detect_logs(cfg_path: str | Path, logs: list[str | Path], method: str = "exact",

@@ -72,4 +72,11 @@ def config_summary(model: RobotModel) -> str:
     lines.append(f"box: {n_unc} uncertain body parameters (mass, COM, inertia), {n_joint} "
                  f"uncertain joint terms; {len(model.bodies) - len(unc)} of {len(names)} "
                  "bodies nominal")
+    d = model.config.detection
+    f = d.filter
+    filt = ("none" if f.kind == "none" else
+            f"moving average {f.window_s:g} s" if f.kind == "moving_average" else
+            f"{f.kind} order {f.order} at {f.cutoff_hz:g} Hz")
+    lines.append(f"detection: signal {d.signal}, acceleration {d.acceleration}, filter {filt}, "
+                 f"merge gap {d.merge_gap:g} s, time source {d.time_source}")
     return "\n".join(lines)

@@ -7,6 +7,10 @@ Library API (the command line is a thin layer over it)::
     env = torque_envelope(cfg, q, qd, qdd, method="exact")   # q, qd, qdd: (T, n)
     env.lower, env.upper, env.nominal                        # (T, n), N·m
 
+    from iacli import detect_logs                            # collision detection on logs
+    for res in detect_logs("configs/lwa4p_detect.yaml", ["run.mcap"]):
+        res.collision, res.events                            # events: t_start, joints, ...
+
 Heavy modules (numpy, pinocchio) are imported on first use, so ``import iacli`` and
 ``iacli --help`` stay fast.
 """
@@ -29,6 +33,8 @@ __version__ = "0.1.0"
 __all__ = [
     "Config",
     "ConfigError",
+    "DetectionResult",
+    "Detector",
     "Envelope",
     "IacliError",
     "InputShapeError",
@@ -39,8 +45,11 @@ __all__ = [
     "TrajectoryError",
     "__version__",
     "build_model",
+    "detect_logs",
     "load_config",
+    "open_log",
     "read_trajectory_csv",
+    "simulate",
     "torque_envelope",
 ]
 
@@ -53,12 +62,20 @@ _LAZY = {
     "RobotModel": "iacli.dynamics.model",
     "read_trajectory_csv": "iacli.trajectory",
     "Trajectory": "iacli.trajectory",
+    "Detector": "iacli.detection.detector",
+    "DetectionResult": "iacli.detection.detector",
+    "detect_logs": "iacli.detection.detector",
+    "open_log": "iacli.logs",
+    "simulate": "iacli.simulation",
 }
 
 if TYPE_CHECKING:
     from iacli.config import Config, load_config
+    from iacli.detection.detector import DetectionResult, Detector, detect_logs
     from iacli.dynamics.envelope import Envelope, torque_envelope
     from iacli.dynamics.model import RobotModel, build_model
+    from iacli.logs import open_log
+    from iacli.simulation import simulate
     from iacli.trajectory import Trajectory, read_trajectory_csv
 
 

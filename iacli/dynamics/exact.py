@@ -119,11 +119,18 @@ def box_max_quadratic(
     return best, arg
 
 
+ILL_CONDITIONED = 1e-9
+"""A KKT system whose determinant is below this fraction of the magnitude of its terms is
+ill-conditioned: its computed solution (and Sylvester's test) cannot be trusted."""
+
+
 def _solve_nd(
-    a: list[list[FloatArray]], b: list[FloatArray]
+    a: list[list[FloatArray]], b: list[FloatArray], ill: NDArray[np.bool_] | None = None
 ) -> tuple[list[FloatArray], NDArray[np.bool_]]:
     """Solve ``a x = b`` (f x f blocks of (N,) rows, f in 1..3) where ``a`` is negative
-    definite (Sylvester's criterion on ``-a``); returns x (zeros elsewhere) and the mask."""
+    definite (Sylvester's criterion on ``-a``); returns x (zeros elsewhere) and the mask.
+    ``ill`` (N,), if given, is or-ed with the rows whose determinant is within
+    :data:`ILL_CONDITIONED` of cancelling (f >= 2)."""
     f = len(b)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if f == 1:
@@ -133,6 +140,8 @@ def _solve_nd(
         elif f == 2:
             a00, a01, a11 = a[0][0], a[0][1], a[1][1]
             det = a00 * a11 - a01 * a01
+            if ill is not None:
+                ill |= np.abs(det) <= ILL_CONDITIONED * (np.abs(a00 * a11) + a01 * a01)
             ok = (a00 < 0) & (det > 0)
             det = np.where(ok, det, 1.0)
             xs = [(b[0] * a11 - a01 * b[1]) / det, (a00 * b[1] - a01 * b[0]) / det]
@@ -143,6 +152,12 @@ def _solve_nd(
             c02 = m[1][0] * m[2][1] - m[1][1] * m[2][0]
             det = m[0][0] * c00 + m[0][1] * c01 + m[0][2] * c02
             det2 = m[0][0] * m[1][1] - m[0][1] * m[1][0]
+            if ill is not None:
+                ill |= np.abs(det) <= ILL_CONDITIONED * (
+                    np.abs(m[0][0] * c00) + np.abs(m[0][1] * c01) + np.abs(m[0][2] * c02)
+                    + np.abs(m[0][0]) * (np.abs(m[1][1] * m[2][2]) + np.abs(m[1][2] * m[2][1]))
+                    + np.abs(m[0][1]) * (np.abs(m[1][2] * m[2][0]) + np.abs(m[1][0] * m[2][2]))
+                    + np.abs(m[0][2]) * (np.abs(m[1][0] * m[2][1]) + np.abs(m[1][1] * m[2][0])))
             ok = (m[0][0] < 0) & (det2 > 0) & (det < 0)
             adj = [
                 [c00, m[0][2] * m[2][1] - m[0][1] * m[2][2], m[0][1] * m[1][2] - m[0][2] * m[1][1]],
@@ -201,11 +216,15 @@ def quad_plan(lo: FloatArray, hi: FloatArray) -> QuadPlan:
     return QuadPlan(np.asarray(lo, float), np.asarray(hi, float), weights, tuple(pats))
 
 
-def plan_max(plan: QuadPlan, coef: FloatArray) -> FloatArray:
+def plan_max(plan: QuadPlan, coef: FloatArray,
+             ill: NDArray[np.bool_] | None = None) -> FloatArray:
     """``max_c g(c)`` (N,) from the stacked coefficients ``coef = plan.weights @ y`` (P, N).
 
-    Vertices are evaluated directly; a pattern with free coordinates contributes its
-    stationary point when ``Q_FF`` is negative definite and the point lies in the box.
+    Vertices are evaluated directly; a pattern with free coordinates contributes the value
+    of ``g`` at its stationary point clipped into the box (every candidate is attained; the
+    maximiser is the stationary point of one pattern). ``ill`` (N,) bool, if given, is set
+    where a KKT system was ill-conditioned (the result may then miss the maximum slightly;
+    callers replace it by a sound bound there).
     """
     best = np.full(coef.shape[1], -np.inf)
     lo, hi = plan.lo, plan.hi
@@ -221,14 +240,18 @@ def plan_max(plan: QuadPlan, coef: FloatArray) -> FloatArray:
         for i in range(f):
             for j in range(i, f):
                 a[i][j] = a[j][i] = next(qrow)
-        # stationary point: 2 Q_FF c = -b
-        sol, ok = _solve_nd(a, [-0.5 * bi for bi in b])
-        inside = ok
+        # stationary point: 2 Q_FF c = -b. Its value is *evaluated* at the point (clipped
+        # into the box, so it is always a value g attains): the closed form C + b.x / 2 is
+        # first-order sensitive to the error of x, which is large for an ill-conditioned
+        # Q_FF, while g(x) is only second-order sensitive there.
+        sol, ok = _solve_nd(a, [-0.5 * bi for bi in b], ill)
+        xs = [np.clip(x, lo[fk], hi[fk]) for fk, x in zip(fset, sol, strict=False)]
         val = const
-        for k, (fk, x) in enumerate(zip(fset, sol, strict=False)):
-            inside = inside & (x >= lo[fk]) & (x <= hi[fk])
-            val = val + 0.5 * b[k] * x
-        best = np.where(inside, np.maximum(best, val), best)
+        for k in range(f):
+            val = val + b[k] * xs[k]
+            for m in range(f):
+                val = val + a[k][m] * xs[k] * xs[m]
+        best = np.where(ok, np.maximum(best, val), best)
     return best
 
 
@@ -316,8 +339,8 @@ def _com_max(body: BodyBox, y: FloatArray, upper: bool, lower: bool
     if len(plan.patterns) < 9:
         # at most one free COM coordinate: the KKT enumeration is as cheap as the screen
         full = plan.weights @ np.ascontiguousarray(y)
-        return (plan_max(plan, full) if upper else None,
-                plan_max(plan, -full) if lower else None)
+        return (_kkt_max(plan, body, y, full, 1.0) if upper else None,
+                _kkt_max(plan, body, y, -full, -1.0) if lower else None)
     lo, hi = body.com[:, 0], body.com[:, 1]
     c0 = 0.5 * (lo + hi)
     r = 0.5 * (hi - lo)
@@ -346,9 +369,33 @@ def _com_max(body: BodyBox, y: FloatArray, upper: bool, lower: bool
         vert = c0[:, None] + sgn * step[:, idx]
         g[idx] = sgn * _gval(ym, yh, qm, vert)
         if coef is not None:
-            g[rest] = plan_max(plan, sgn * coef)
+            g[rest] = _kkt_max(plan, body, y[:, rest], sgn * coef, sgn)
         out.append(g)
     return out[0], out[1]
+
+
+def _kkt_max(plan: QuadPlan, body: BodyBox, y: FloatArray, coef: FloatArray,
+             sgn: float) -> FloatArray:
+    """:func:`plan_max` of ``sgn * g``; where a KKT system is ill-conditioned, the sound
+    centred-form bound ``sgn g(c0) + sum |b_k| r_k + sum |Q_kl| r_k r_l`` instead (not
+    exact there, never below the maximum)."""
+    ill = np.zeros(coef.shape[1], dtype=bool)
+    out = plan_max(plan, coef, ill)
+    if ill.any():
+        ys = sgn * y[:, ill]
+        lo, hi = body.com[:, 0], body.com[:, 1]
+        c0 = 0.5 * (lo + hi)
+        r = 0.5 * (hi - lo)
+        q = _quad_q(ys[4:10])
+        bound = _gval(ys[0], ys[1:4], q, np.broadcast_to(c0[:, None], (3, ys.shape[1])))
+        for k in range(3):
+            bk = ys[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2])
+            bound = bound + np.abs(bk) * r[k]
+            for m in range(3):
+                bound = bound + np.abs(q[k, m]) * (r[k] * r[m])
+        # relative safety for the rounding of this short sum
+        out[ill] = np.maximum(out[ill], bound * (1.0 + 1e-12) + 1e-12 * np.abs(bound))
+    return out
 
 
 def _body_enclosure(body: BodyBox, y: FloatArray, hull: tuple[FloatArray, FloatArray]

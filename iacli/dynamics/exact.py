@@ -246,12 +246,16 @@ def plan_max(plan: QuadPlan, coef: FloatArray,
         # Q_FF, while g(x) is only second-order sensitive there.
         sol, ok = _solve_nd(a, [-0.5 * bi for bi in b], ill)
         xs = [np.clip(x, lo[fk], hi[fk]) for fk, x in zip(fset, sol, strict=False)]
-        val = const
+        # g = C + sum_k x_k (b_k + a_kk x_k + 2 sum_{m>k} a_km x_m)
+        val = const.copy()
         for k in range(f):
-            val = val + b[k] * xs[k]
-            for m in range(f):
-                val = val + a[k][m] * xs[k] * xs[m]
-        best = np.where(ok, np.maximum(best, val), best)
+            inner = a[k][k] * xs[k]
+            inner += b[k]
+            for m in range(k + 1, f):
+                inner += 2.0 * a[k][m] * xs[m]
+            inner *= xs[k]
+            val += inner
+        np.maximum(best, np.where(ok, val, -np.inf), out=best)
     return best
 
 

@@ -7,7 +7,6 @@ each file is written under a temporary name and renamed when complete (atomic).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -22,22 +21,10 @@ from iacli import __version__
 from iacli.detection.detector import DetectedBlock, DetectionResult
 from iacli.errors import IacliError
 from iacli.reports.atomic import atomic_open
+from iacli.reports.hashing import sha256_path
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
-
-
-def sha256_path(path: Path) -> str:
-    """SHA-256 of a file, or of a directory's files (sorted relative names and contents)."""
-    h = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        if path.is_dir():
-            h.update(str(f.relative_to(path)).encode() + b"\0")
-        with f.open("rb") as fh:
-            while block := fh.read(1 << 20):
-                h.update(block)
-    return h.hexdigest()
 
 
 def _umask() -> int:

@@ -2,23 +2,15 @@
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from iacli.dynamics.model import RobotModel
+from iacli.reports.hashing import sha256_path
 from iacli.scaling.uniform import UniformResult
 from iacli.trajectory import Trajectory
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _current_margin(model: RobotModel, k: int, margin: float) -> float | None:
@@ -78,7 +70,7 @@ def scale_report(model: RobotModel, res: UniformResult, inputs: dict[str, Path],
         "margins_at_c": margins(res.margins),
         "margins_at_nominal_c": margins(res.margins_at_nominal_c),
         "trajectory": {"source": trajectory_source, "samples": n_samples},
-        "inputs": {name: {"path": str(p), "sha256": sha256_file(p)}
+        "inputs": {name: {"path": str(p), "sha256": sha256_path(p)}
                    for name, p in inputs.items()},
         "envelope_evaluations": res.evaluations,
     }

@@ -1160,26 +1160,6 @@ def rounded(chunk: LogChunk, digits: int) -> LogChunk:
     return replace(chunk, **values)
 
 
-def _write_csv_compact(path: Path, chunk: LogChunk, joints: tuple[str, ...], digits: int,
-                       unit_note: str) -> None:
-    """:func:`iacli.logs.write.write_csv`'s layout with ``%.<digits>g`` numbers."""
-    import pandas as pd
-
-    from iacli.logs.base import FIELDS
-
-    cols: dict[str, FloatArray] = {"time": chunk.t}
-    for f in FIELDS:
-        arr = getattr(chunk, f)
-        if arr is not None:
-            for k, j in enumerate(joints):
-                cols[f"{j}/{f}"] = arr[:, k]
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        if unit_note:
-            fh.write(f"# unit_note: {unit_note}\n")
-        pd.DataFrame(cols).to_csv(fh, index=False, float_format=f"%.{digits}g",
-                                  lineterminator="\n")
-
-
 def write_sample_set(
     cfg: Config, out: Path, logs: Sequence[tuple[str, Sequence[Collision]]], *,
     formats: Sequence[str] = ("csv",), seed: int = 0, t0: float = 1.0,
@@ -1195,7 +1175,7 @@ def write_sample_set(
     import json
     import shutil
 
-    from iacli.logs.write import write_log
+    from iacli.logs.write import write_csv, write_log
 
     unknown = [f for f in formats if f not in SUFFIX]
     if unknown:
@@ -1221,7 +1201,7 @@ def write_sample_set(
             elif path.exists():
                 path.unlink()
             if fmt == "csv":
-                _write_csv_compact(path, res.log, cfg.joints, digits, note)
+                write_csv(path, res.log, cfg.joints, unit_note=note, digits=digits)
             else:
                 write_log(path, res.log, cfg.joints, fmt, unit_note=note)
             files.append(path.name)

@@ -145,12 +145,14 @@ def write_log(path: Path, chunk: LogChunk, joints: tuple[str, ...], fmt: str, *,
 
 
 def write_csv(path: Path, chunk: LogChunk, joints: Sequence[str], *,
-              unit_note: str = "") -> None:
+              unit_note: str = "", digits: int | None = None) -> None:
     """The detect CSV layout: ``time``, then ``<joint>/<field>`` for the fields present.
 
     Values are written with ``repr`` (shortest round-trip form, ``nan`` for NaN): reading
-    gives back the same float64 values.
+    gives back the same float64 values; ``digits``: ``%.<digits>g`` instead (smaller files;
+    round the values first for an exact round trip).
     """
+    fmt = repr if digits is None else f"%.{digits}g".__mod__
     names = ["time"]
     blocks: list[FloatArray] = [np.asarray(chunk.t, np.float64)[:, None]]
     for f in FIELDS:
@@ -165,7 +167,7 @@ def write_csv(path: Path, chunk: LogChunk, joints: Sequence[str], *,
             fh.write(f"# unit_note: {' '.join(unit_note.split())}\n")
         fh.write(",".join(names) + "\n")
         for a in range(0, len(data), 4096):
-            fh.write("".join(",".join(map(repr, row)) + "\n"
+            fh.write("".join(",".join(map(fmt, row)) + "\n"
                              for row in data[a:a + 4096].tolist()))
 
 

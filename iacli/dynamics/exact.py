@@ -353,7 +353,7 @@ def _com_max(body: BodyBox, y: FloatArray, upper: bool, lower: bool
     step = np.empty((3, n))
     mono = np.ones(n, dtype=bool)
     for k in range(3):
-        bk = y[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2])
+        bk = _centre_gradient(y, q, c0, k)
         bound = 2.0 * (qa[k, 0] * r[0] + qa[k, 1] * r[1] + qa[k, 2] * r[2])
         if r[k] > 0:
             mono &= np.abs(bk) > bound * (1.0 + 1e-9) + 1e-300
@@ -378,6 +378,27 @@ def _com_max(body: BodyBox, y: FloatArray, upper: bool, lower: bool
     return out[0], out[1]
 
 
+def _centre_gradient(y: FloatArray, q: FloatArray, c0: FloatArray, k: int) -> FloatArray:
+    """``b_k = dg/dc_k`` at the box centre ``c0`` (N,): ``yh_k + 2 (Q c0)_k``."""
+    return np.asarray(y[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2]))
+
+
+def _centred_form(body: BodyBox, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``g(c0)`` and ``R = sum |b_k| r_k + sum |Q_kl| r_k r_l`` (N,): ``g`` stays within
+    ``g(c0) +- R`` over the COM box (centre ``c0``, half-widths ``r``)."""
+    lo, hi = body.com[:, 0], body.com[:, 1]
+    c0 = 0.5 * (lo + hi)
+    r = 0.5 * (hi - lo)
+    q = _quad_q(y[4:10])
+    g0 = _gval(y[0], y[1:4], q, np.broadcast_to(c0[:, None], (3, y.shape[1])))
+    big_r = np.zeros(y.shape[1])
+    for k in range(3):
+        big_r += np.abs(_centre_gradient(y, q, c0, k)) * r[k]
+        for m in range(3):
+            big_r += np.abs(q[k, m]) * (r[k] * r[m])
+    return g0, big_r
+
+
 def _kkt_max(plan: QuadPlan, body: BodyBox, y: FloatArray, coef: FloatArray,
              sgn: float) -> FloatArray:
     """:func:`plan_max` of ``sgn * g``; where a KKT system is ill-conditioned, the sound
@@ -386,17 +407,8 @@ def _kkt_max(plan: QuadPlan, body: BodyBox, y: FloatArray, coef: FloatArray,
     ill = np.zeros(coef.shape[1], dtype=bool)
     out = plan_max(plan, coef, ill)
     if ill.any():
-        ys = sgn * y[:, ill]
-        lo, hi = body.com[:, 0], body.com[:, 1]
-        c0 = 0.5 * (lo + hi)
-        r = 0.5 * (hi - lo)
-        q = _quad_q(ys[4:10])
-        bound = _gval(ys[0], ys[1:4], q, np.broadcast_to(c0[:, None], (3, ys.shape[1])))
-        for k in range(3):
-            bk = ys[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2])
-            bound = bound + np.abs(bk) * r[k]
-            for m in range(3):
-                bound = bound + np.abs(q[k, m]) * (r[k] * r[m])
+        g0, big_r = _centred_form(body, sgn * y[:, ill])
+        bound = g0 + big_r
         # relative safety for the rounding of this short sum
         out[ill] = np.maximum(out[ill], bound * (1.0 + 1e-12) + 1e-12 * np.abs(bound))
     return out
@@ -414,17 +426,7 @@ def _body_enclosure(body: BodyBox, y: FloatArray, hull: tuple[FloatArray, FloatA
     cen = pc @ y
     rad = pr @ np.abs(y)
     lo_h, hi_h = cen - rad, cen + rad
-    lo_c3, hi_c3 = body.com[:, 0], body.com[:, 1]
-    c0 = 0.5 * (lo_c3 + hi_c3)
-    r = 0.5 * (hi_c3 - lo_c3)
-    q = _quad_q(y[4:10])
-    g0 = _gval(y[0], y[1:4], q, np.broadcast_to(c0[:, None], (3, y.shape[1])))
-    big_r = np.zeros(y.shape[1])
-    for k in range(3):
-        bk = y[1 + k] + 2.0 * (q[k, 0] * c0[0] + q[k, 1] * c0[1] + q[k, 2] * c0[2])
-        big_r += np.abs(bk) * r[k]
-        for m in range(3):
-            big_r += np.abs(q[k, m]) * (r[k] * r[m])
+    g0, big_r = _centred_form(body, y)
     m_lo, m_hi = body.mass.lo, body.mass.hi
     glo, ghi = g0 - big_r, g0 + big_r
     lo_m = np.minimum(m_lo * glo, m_hi * glo)

@@ -151,6 +151,9 @@ def simulate(
         "directories), mcap.")] = "csv",
     torque: Annotated[float, typer.Option(
         help="Peak external torque of the injected collisions, N·m.")] = 25.0,
+    robot_seed: Annotated[int | None, typer.Option(
+        "--robot-seed", help="Seeds the true parameters alone (default: --seed): the same "
+        "robot with other motions, e.g. logs to calibrate on.", show_default=False)] = None,
     verbose: VerboseOpt = False,
 ) -> None:
     """Simulate logs with known collisions: a robot whose true parameters lie in the box
@@ -171,11 +174,19 @@ def simulate(
     cfg = load_config(config)
     fmts = [f.strip() for f in formats.split(",") if f.strip()]
     t0 = 1.0
+    truth: Any = params
+    if robot_seed is not None:
+        import numpy as np
+
+        from iacli.simulation import draw_true_params
+
+        truth = draw_true_params(cfg, params,  # type: ignore[arg-type]
+                                 rng=np.random.default_rng(robot_seed))
     doc = write_sample_set(cfg, out, [("free", []), ("collision",
                                                      default_collisions(cfg, duration, t0,
                                                                         torque))],
                            formats=fmts, seed=seed, t0=t0, duration=duration,
-                           true_params=params)  # type: ignore[arg-type]
+                           true_params=truth)
     for entry in doc["logs"].values():
         exits = entry["envelope_check"]["exact"]["exits"]
         det = ", ".join(f"{e['kind']} at {e['t_start']:.3f} s: "

@@ -296,7 +296,7 @@ def scale(
 
 
 # commands in their own modules register themselves on ``app``
-from iacli.cli import detect_cmd  # noqa: E402, F401
+from iacli.cli import calibrate_cmd, detect_cmd  # noqa: E402, F401
 
 
 def main() -> None:

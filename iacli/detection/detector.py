@@ -142,14 +142,19 @@ def _envelope_job(args: tuple[Any, ...]) -> tuple[FloatArray, FloatArray, FloatA
 
 
 @dataclass
-class _Prepared:
+class PreparedBlock:
+    """Samples ready for the envelope: ``t`` (T,) s; ``index`` (T,) sample numbers of the
+    log; ``q``, ``qd``, ``qdd`` (T, n) rad, rad/s, rad/s^2 (``qdd``: the acceleration
+    source, before ``acceleration_error``); ``effort`` (T, n) as logged (signal unit);
+    ``restart`` (T,) the stream is interrupted before this sample (filters restart)."""
+
     t: FloatArray
     index: NDArray[np.int64]
     q: FloatArray
     qd: FloatArray
     qdd: FloatArray
     effort: FloatArray
-    restart: NDArray[np.bool_]     # (T,) the filter restarts at this sample
+    restart: NDArray[np.bool_]
 
 
 class Detector:
@@ -191,10 +196,10 @@ class Detector:
         width_min = np.full(n, np.inf)
         first_t = last_t = math.nan
         pool: ProcessPoolExecutor | None = None
-        pending: deque[tuple[_Prepared, Future[Any] | tuple[Any, ...]]] = deque()
+        pending: deque[tuple[PreparedBlock, Future[Any] | tuple[Any, ...]]] = deque()
         chunks = 0
 
-        def envelope(p: _Prepared) -> Future[Any] | tuple[Any, ...]:
+        def envelope(p: PreparedBlock) -> Future[Any] | tuple[Any, ...]:
             nonlocal pool, chunks
             chunks += 1
             if pool is None and self.jobs > 1 and chunks > 1:
@@ -219,7 +224,7 @@ class Detector:
                 restart = p.restart | np.concatenate([[False], ~finite[:-1]])
                 keep = np.flatnonzero(finite)
                 lower, upper, nominal = lower[keep], upper[keep], nominal[keep]
-                p = _Prepared(p.t[keep], p.index[keep], p.q[keep], p.qd[keep], p.qdd[keep],
+                p = PreparedBlock(p.t[keep], p.index[keep], p.q[keep], p.qd[keep], p.qdd[keep],
                               p.effort[keep], restart[keep])
                 if not finite[-1]:
                     state.pending_filter_restart = True
@@ -305,6 +310,29 @@ class Detector:
         res.elapsed_s = time.perf_counter() - t0
         return res
 
+    def prepared(self, reader: LogReader) -> tuple[DetectionResult, Iterator[PreparedBlock]]:
+        """The detector's input stage alone: the log's samples with time checks, velocity
+        and acceleration sources and every skip applied (counted in the returned result,
+        filled while the iterator is consumed; ``acceleration_source`` set at the end).
+        ``iacli calibrate`` reads logs through this, exactly as ``detect`` does."""
+        res = DetectionResult(reader.report.path, reader.report, self.cfg.joints, self.unit,
+                              self.method, "", {}, [])
+        state = _StreamState(self.cfg.n)
+
+        def gen() -> Iterator[PreparedBlock]:
+            for chunk in reader.chunks(self.chunk):
+                p = self._prepare(chunk, state, res)
+                if p is not None:
+                    yield p
+            res.acceleration_source = state.source or "none"
+            res.interruptions = state.interruptions
+            res.accel_noise = state.noise_estimate()
+            self._noise_warning(res)
+            for reason, count in state.skipped.items():
+                res.skipped[reason] = res.skipped.get(reason, 0) + count
+
+        return res, gen()
+
     # ------------------------------------------------------------------ internals
 
     def _noise_warning(self, res: DetectionResult) -> None:
@@ -321,7 +349,7 @@ class Detector:
                     f"desired accelerations")
 
     def _prepare(self, chunk: LogChunk, st: _StreamState, res: DetectionResult
-                 ) -> _Prepared | None:
+                 ) -> PreparedBlock | None:
         t = np.asarray(chunk.t, float)
         if t.size == 0:
             return None
@@ -399,7 +427,7 @@ class Detector:
                 return None
             t, index, q, qd, qdd, effort, restart = (a[keep] for a in (t, index, q, qd, qdd,
                                                                         effort, restart))
-        return _Prepared(t, index, q, qd, qdd, effort, restart)
+        return PreparedBlock(t, index, q, qd, qdd, effort, restart)
 
     @staticmethod
     def _skip(st: _StreamState, res: DetectionResult, why: str, mask: NDArray[np.bool_],

@@ -179,3 +179,41 @@ class BoundFilter:
             lo_f[s:e] = ms - rs - scale
             hi_f[s:e] = ms + rs + scale
         return xs, lo_f, hi_f
+
+
+def fir_segments(h: FloatArray, x: FloatArray, segments: list[tuple[int, int]]) -> FloatArray:
+    """Causal FIR ``y[t] = sum_k h[k] x[t - k]`` of ``x`` (T, c) along time, restarted on
+    each ``[start, stop)`` of ``segments`` with the detector's initial state (the
+    segment's first sample held before it). Rows outside every segment are 0.
+
+    Plain floating point (FFT overlap-add): for linear functions of the data, e.g. the
+    regressor columns of ``iacli calibrate``; the detector's sound bounds use
+    :class:`BoundFilter`.
+    """
+    from scipy.signal import oaconvolve
+
+    h = np.asarray(h, float)
+    k = h.shape[0]
+    out = np.zeros(x.shape)
+    for a, b in segments:
+        if b <= a:
+            continue
+        seg = x[a:b]
+        if k > 1:
+            seg = np.concatenate([np.repeat(seg[:1], k - 1, axis=0), seg], axis=0)
+        hh = h.reshape((k,) + (1,) * (x.ndim - 1))
+        y = oaconvolve(seg, hh, axes=0) if k > 1 else seg * h[0]
+        out[a:b] = y[k - 1:k - 1 + (b - a)]
+    return out
+
+
+def settle_samples(h: FloatArray, fraction: float = 1e-3) -> int:
+    """Samples after which the tail of ``|h|`` holds less than ``fraction`` of its l1 norm
+    (how long an input spike keeps influencing the filtered signal)."""
+    a = np.abs(np.asarray(h, float))
+    tot = float(a.sum())
+    if tot == 0:
+        return 0
+    tail = np.cumsum(a[::-1])[::-1]          # tail[k] = sum_{i >= k} |h_i|
+    big = np.flatnonzero(tail > fraction * tot)
+    return int(big[-1]) + 1 if big.size else 0

@@ -590,6 +590,23 @@ def _channels(model: RobotModel, kin: rg.Kinematics, rest_pi: FloatArray,
     return _Channels(rest, ys, abs_rest)
 
 
+def rigid_body_regressor(model: RobotModel, q: FloatArray, qd: FloatArray, qdd: FloatArray
+                         ) -> tuple[FloatArray, list[FloatArray]]:
+    """The rigid-body torque as a linear function of the uncertain bodies' parameters.
+
+    ``q``, ``qd``, ``qdd`` (n, T), model order (rad, rad/s, rad/s^2). Returns ``rest``
+    (n, T), the torque of every certain body (gravity included, N·m), and per body of
+    :attr:`RobotModel.uncertain_bodies` its regressor ``Y_b`` (n, 10, T): the rigid-body
+    torque is ``rest + sum_b Y_b @ pi_b`` with ``pi_b`` the standard parameters
+    ``[m, m c, I_o]`` of body ``b`` in its own frame ``L`` (kg, kg·m, kg·m^2; inertia about
+    the frame origin, :data:`~iacli.config.INERTIA_KEYS` order). Rotor, friction and
+    disturbance are not included. Plain floating point (no outward rounding).
+    """
+    kin = rg.forward(model.chain, q, qd, qdd)
+    ch = _channels(model, kin, model.rest_pi(), model.uncertain_bodies)
+    return ch.rest, ch.ys
+
+
 def _flat(y: FloatArray) -> FloatArray:
     """(n, 10, T) -> (10, n*T)."""
     n, p, t = y.shape

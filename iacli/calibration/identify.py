@@ -1,0 +1,494 @@
+"""Outlier screening, set-membership identification (level 2) and the disturbance and
+friction fit (level 1) of ``iacli calibrate``. See docs/calibrate.md for the method.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iacli.calibration.data import CalibrationData
+from iacli.calibration.lp import CalibrationError, DenseRows, Problem, solve
+from iacli.calibration.regression import FilteredModel, coulomb_sign, filter_all, filter_bounds
+from iacli.detection.filters import settle_samples
+from iacli.dynamics.envelope import Method, torque_envelope
+from iacli.dynamics.interval import down, up
+from iacli.dynamics.model import RobotModel
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+# --------------------------------------------------------------------------- rows
+
+
+class SampleRows:
+    """Rows of the set-membership LP, two per (sample, joint): with residual
+    ``r = y - Phi theta - c_j``, ``r - w_j v <= e_hi`` and ``-r - w_j v <= -e_lo``.
+
+    Variables ``z = [theta (p), c (n), v]``; ``v`` is a variable (the bound to minimise)
+    when ``v_fixed`` is None, else the constant ``v_fixed``. Rows of joints outside
+    ``joints`` and of samples with ``use`` False are left out. Row index
+    ``(t * n + j) * 2 + side`` (side 0: upper, 1: lower).
+    """
+
+    def __init__(self, fm: FilteredModel, use: BoolArray, w: FloatArray,
+                 joints: BoolArray, v_fixed: float | None = None) -> None:
+        self.fm = fm
+        self.use = use
+        self.w = w
+        self.joints = joints
+        self.v_fixed = v_fixed
+        self.nz = fm.p + fm.n + 1
+
+    @property
+    def size(self) -> int:
+        return int(2 * self.fm.y.shape[0] * self.fm.n)
+
+    def rows(self, idx: IntArray) -> tuple[FloatArray, FloatArray]:
+        fm, n = self.fm, self.fm.n
+        t = idx // (2 * n)
+        j = (idx // 2) % n
+        sg = np.where(idx % 2 == 0, 1.0, -1.0)
+        a = np.zeros((idx.size, self.nz))
+        a[:, :fm.nb] = -sg[:, None] * fm.phi[t, j]
+        for f, fj in enumerate(fm.fric_joint):
+            on = j == fj
+            a[on, fm.nb + f] = -sg[on] * fm.fric[t[on], f]
+        a[np.arange(idx.size), fm.p + j] = -sg
+        b = -sg * fm.y[t, j] + np.where(sg > 0, fm.e_hi[t, j], -fm.e_lo[t, j])
+        if self.v_fixed is None:
+            a[:, -1] = -self.w[j]
+        else:
+            b = b + self.w[j] * self.v_fixed
+        return a, b
+
+    def excess(self, z: FloatArray) -> FloatArray:
+        fm = self.fm
+        v = z[-1] if self.v_fixed is None else self.v_fixed
+        r = fm.y - fm.predict(z[:fm.p]) - z[fm.p:fm.p + fm.n][None, :]
+        wv = self.w[None, :] * v
+        ex = np.stack([r - wv - fm.e_hi, -r - wv + fm.e_lo], axis=2)
+        ex[~self.use] = -np.inf
+        ex[:, ~self.joints] = -np.inf
+        return ex.ravel()
+
+    def residual(self, theta: FloatArray, c: FloatArray) -> FloatArray:
+        return np.asarray(self.fm.y - self.fm.predict(theta) - c[None, :])
+
+
+# --------------------------------------------------------------------------- outliers
+
+
+@dataclass(frozen=True)
+class OutlierSpan:
+    """Samples whose filtered residual is ``score`` robust sigmas beyond the model's
+    slack: ``log``, ``t_start``/``t_end`` (s, the log's clock), ``samples``, ``joints``."""
+
+    log: str
+    t_start: float
+    t_end: float
+    samples: int
+    joints: tuple[str, ...]
+    score: float
+
+
+def robust_fit(fm: FilteredModel, use: BoolArray, max_rows: int = 120_000
+               ) -> tuple[FloatArray, FloatArray]:
+    """Bounded least squares of the filtered model on (a subsample of) ``use`` rows:
+    ``theta`` (p,) inside the prior bounds, offsets ``c`` (n,)."""
+    from scipy.optimize import lsq_linear
+
+    n, p = fm.n, fm.p
+    idx = np.flatnonzero(use)
+    if idx.size == 0:
+        raise CalibrationError("calibrate: no usable sample left")
+    stride = max(1, math.ceil(idx.size * n / max_rows))
+    idx = idx[::stride]
+    k = idx.size
+    a = np.zeros((k * n, p + n))
+    b = np.empty(k * n)
+    for j in range(n):
+        rows = slice(j * k, (j + 1) * k)
+        a[rows, :fm.nb] = fm.phi[idx, j]
+        for f, fj in enumerate(fm.fric_joint):
+            if fj == j:
+                a[rows, fm.nb + f] = fm.fric[idx, f]
+        a[rows, p + j] = 1.0
+        b[rows] = fm.y[idx, j]
+    lb = np.array([c.lo for c in fm.columns] + [-np.inf] * n)
+    ub = np.array([c.hi for c in fm.columns] + [np.inf] * n)
+    # columns differ by orders of magnitude (kg against kg·m^2): scale them
+    scale = np.sqrt((a * a).sum(axis=0))
+    scale[scale == 0] = 1.0
+    fixed = lb == ub
+    lb_s, ub_s = lb * scale, ub * scale
+    ub_s[fixed] = np.nextafter(ub_s[fixed], np.inf)
+    res = lsq_linear(a / scale, b, bounds=(lb_s, ub_s), method="trf", lsmr_tol="auto")
+    z = np.asarray(res.x) / scale
+    return z[:p], z[p:]
+
+
+def find_outliers(fm: FilteredModel, data: CalibrationData, theta: FloatArray, c: FloatArray,
+                  use: BoolArray, threshold: float, merge_gap: float, joints: tuple[str, ...],
+                  clean: BoolArray | None = None
+                  ) -> tuple[BoolArray, list[OutlierSpan], FloatArray]:
+    """Rows to exclude (dilated by the filter's settling time and ``merge_gap``), the spans,
+    and the robust sigma (n,) of the residual (estimated on the ``clean`` rows, default
+    ``use``; every ``use`` row is tested)."""
+    r = fm.y - fm.predict(theta) - c[None, :]
+    slack = np.maximum(np.abs(fm.e_lo), np.abs(fm.e_hi))
+    ru = r[use if clean is None else clean]
+    med = np.median(ru, axis=0)
+    sigma = 1.4826 * np.median(np.abs(ru - med), axis=0)
+    floor = 1e-9 * np.maximum(np.abs(fm.y[use]).max(axis=0), 1e-300)
+    sigma = np.maximum(sigma, floor)
+    score = (np.abs(r - med) - slack) / sigma
+    score[~use] = 0.0
+    flag = (score > threshold).any(axis=1)
+    excl = np.zeros(flag.shape, dtype=bool)
+    spans: list[OutlierSpan] = []
+    for lg in data.logs:
+        sl = slice(lg.start, lg.stop)
+        hit = np.flatnonzero(flag[sl])
+        if hit.size == 0:
+            continue
+        pre = math.ceil(merge_gap * lg.fs)
+        post = settle_samples(lg.h) + pre
+        m = lg.stop - lg.start
+        ev = np.zeros(m + 1)
+        np.add.at(ev, np.clip(hit - pre, 0, m), 1.0)
+        np.add.at(ev, np.clip(hit + post + 1, 0, m), -1.0)
+        mask = np.cumsum(ev)[:m] > 0
+        excl[sl] = mask
+        # report the flagged samples, grouped where the dilated mask is continuous
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+        for a, b in zip(edges[0::2], edges[1::2], strict=True):
+            inside = hit[(hit >= a) & (hit < b)]
+            sc = score[lg.start + inside]
+            js = tuple(joints[k] for k in range(len(joints)) if (sc[:, k] > threshold).any())
+            spans.append(OutlierSpan(lg.path, float(data.t[lg.start + inside[0]]),
+                                     float(data.t[lg.start + inside[-1]]), int(inside.size),
+                                     js, float(sc.max())))
+    return excl, spans, sigma
+
+
+# --------------------------------------------------------------------------- level 2
+
+
+@dataclass
+class Level2:
+    """Set-membership result: ``rho`` (n,) the noise bound used (N·m), ``rho_min`` (n,) the
+    smallest one any parameter in the box explains the data with, ``lo``/``hi`` (p,) the
+    tightest interval of every column over the feasible set, ``com`` per body (3, 2)
+    (absolute COM in the body frame, m), ``lp_count`` linear programs solved."""
+
+    rho: FloatArray
+    rho_min: FloatArray
+    lo: FloatArray
+    hi: FloatArray
+    com: list[FloatArray]
+    inflation: float
+    lp_count: int = 0
+    working_rows: int = 0
+    warnings: list[str] = field(default_factory=list)
+
+
+def _initial_rows(fm: FilteredModel, use: BoolArray, theta: FloatArray, c: FloatArray,
+                  per_joint: int = 60) -> set[int]:
+    r = fm.y - fm.predict(theta) - c[None, :]
+    idx = np.flatnonzero(use)
+    out: set[int] = set()
+    n = fm.n
+    even = idx[np.linspace(0, idx.size - 1, min(idx.size, 120)).astype(int)]
+    for j in range(n):
+        rj = r[idx, j]
+        k = min(per_joint, idx.size)
+        top = idx[np.argpartition(-rj, k - 1)[:k]]
+        bot = idx[np.argpartition(rj, k - 1)[:k]]
+        out.update(((top * n + j) * 2).tolist())
+        out.update(((bot * n + j) * 2 + 1).tolist())
+        out.update(((even * n + j) * 2).tolist())
+        out.update(((even * n + j) * 2 + 1).tolist())
+    return out
+
+
+NOISE_MODES = ("declared", "fit")
+
+
+def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray,
+           margin: float, noise: str = "declared",
+           declared: tuple[FloatArray, FloatArray] | None = None,
+           joints: tuple[str, ...] = ()) -> Level2:
+    """Tightest parameter intervals consistent with the data (set membership).
+
+    ``noise="declared"``: the residual must lie in the filtered declared
+    ``coulomb_extra + disturbance`` (``declared``: (lower, upper) (T, n), filtered) plus
+    the slack: the true parameters are inside whenever the declared model holds.
+    ``noise="fit"``: in ``c_j +- rho_j`` with ``rho_j`` the smallest bound any parameter
+    of the box achieves, times ``1 + margin`` (tighter, no guarantee: the true noise may
+    exceed it).
+    """
+    n, p = fm.n, fm.p
+    nz = p + n + 1
+    a_pr, b_pr = fm.prior_rows()
+    a_prior = np.concatenate([a_pr, np.zeros((a_pr.shape[0], n + 1))], axis=1)
+    lb = np.array([col.lo for col in fm.columns] + [-np.inf] * n + [0.0])
+    ub = np.array([col.hi for col in fm.columns] + [np.inf] * n + [np.inf])
+    scale = float(np.abs(fm.y[use]).max()) + 1e-300
+    tol = 1e-9 * scale
+    lp_count = 0
+    warnings: list[str] = []
+    names = joints or tuple(f"joint {j}" for j in range(n))
+
+    # 1. per joint, the smallest noise bound the model can explain the data with
+    rho_min = np.zeros(n)
+    works: list[set[int]] = []
+    init = _initial_rows(fm, use, theta0, c0)
+    for j in range(n):
+        only = np.zeros(n, dtype=bool)
+        only[j] = True
+        src = SampleRows(fm, use, np.ones(n), only)
+        cobj = np.zeros(nz)
+        cobj[-1] = 1.0
+        work = {r for r in init if (r // 2) % n == j}
+        prob = Problem(cobj, src, lb, ub, a_prior, b_pr, work=work, tol=tol)
+        sol = solve(prob, f"the noise bound of {names[j]}")
+        lp_count += prob.lp_count
+        if sol.status != "optimal":
+            raise CalibrationError(f"calibrate: {names[j]}: no parameter of the declared "
+                                   "box explains the logs")
+        rho_min[j] = sol.z[-1]
+        works.append(work)
+    work_all: set[int] = set().union(*works)
+    every = np.ones(n, dtype=bool)
+    inflation = 1.0
+    if noise == "declared":
+        if declared is None:
+            raise ValueError("noise='declared' needs the declared bounds")
+        # residual in [declared] + [e]: fold the declared bounds into the slack
+        from dataclasses import replace as dc_replace
+
+        fm = dc_replace(fm, e_lo=fm.e_lo + declared[0], e_hi=fm.e_hi + declared[1])
+        rho = np.zeros(n)
+        lb[p:p + n] = 0.0
+        ub[p:p + n] = 0.0
+        fixed = SampleRows(fm, use, np.zeros(n), every, v_fixed=0.0)
+        probe = Problem(np.zeros(nz), fixed, lb, ub, a_prior, b_pr, work=work_all, tol=tol)
+        sol = solve(probe, "the feasible set")
+        lp_count += probe.lp_count
+        if sol.status != "optimal":
+            half = 0.5 * (declared[1] - declared[0])[use].max(axis=0)
+            short = [f"{names[j]} needs +-{rho_min[j]:.3g} N·m (declared +-{half[j]:.3g})"
+                     for j in range(n) if rho_min[j] > half[j]]
+            raise CalibrationError(
+                "calibrate: no robot in the declared box explains the logs within the "
+                "declared disturbance and coulomb_extra"
+                + (": " + "; ".join(short) if short else " (jointly)")
+                + ". Widen disturbance (or run with --noise fit), or check the logs for "
+                "contacts")
+    else:
+        # the polytope with every joint's bound inflated by the margin; if the joints
+        # together need more, one common factor lam >= 1 on top
+        rho = rho_min * (1.0 + margin) + tol
+        cobj = np.zeros(nz)
+        cobj[-1] = 1.0
+        src = SampleRows(fm, use, rho, every)
+        prob = Problem(cobj, src, lb, ub, a_prior, b_pr, work=work_all, tol=tol)
+        sol = solve(prob, "the common noise factor")
+        lp_count += prob.lp_count
+        lam = float(sol.z[-1])
+        if lam > 1.0:
+            inflation = lam * (1.0 + 1e-9)
+            rho = rho * inflation
+            warnings.append(f"the joints together need a {inflation:.4g}x larger noise "
+                            "bound than each alone: used that")
+        fixed = SampleRows(fm, use, rho, every, v_fixed=1.0)
+    lo = np.array([col.lo for col in fm.columns])
+    hi = np.array([col.hi for col in fm.columns])
+    com: list[FloatArray] = [b.com.copy() for b in fm.bodies]
+
+    def run(cvec: FloatArray, what: str, norm: int | None = None) -> float:
+        nonlocal lp_count
+        pr = Problem(cvec, fixed, lb, ub, a_prior, b_pr, homogeneous_norm=norm,
+                     work=work_all, tol=tol)
+        s = solve(pr, what)
+        lp_count += pr.lp_count
+        if s.status != "optimal":
+            raise CalibrationError(f"calibrate: {what}: the feasible set is empty (the "
+                                   "declared box cannot explain the logs)")
+        return s.value
+
+    for k, col in enumerate(fm.columns):
+        if col.lo == col.hi:
+            continue
+        cvec = np.zeros(nz)
+        cvec[k] = 1.0
+        lo[k] = max(col.lo, run(cvec, f"the lower bound of {col.name}"))
+        hi[k] = min(col.hi, -run(-cvec, f"the upper bound of {col.name}"))
+    for bi, b in enumerate(fm.bodies):
+        if b.mass.lo <= 0:
+            continue        # the COM is h / m: not bounded by an LP when m can be 0
+        for a in range(3):
+            if b.com[a, 0] == b.com[a, 1]:
+                continue
+            cvec = np.zeros(nz)
+            cvec[10 * bi + 1 + a] = 1.0
+            name = f"{b.name}.com.{'xyz'[a]}"
+            clo = run(cvec, f"the lower bound of {name}", norm=10 * bi)
+            chi = -run(-cvec, f"the upper bound of {name}", norm=10 * bi)
+            com[bi][a] = [max(b.com[a, 0], clo), min(b.com[a, 1], chi)]
+    # LP tolerances: step every bound outward by a tiny fraction of the prior width
+    pad = 1e-7 * (np.array([c.hi - c.lo for c in fm.columns]) + np.abs(lo) + np.abs(hi))
+    lo = np.maximum(np.array([c.lo for c in fm.columns]), lo - pad)
+    hi = np.minimum(np.array([c.hi for c in fm.columns]), hi + pad)
+    for bi, b in enumerate(fm.bodies):
+        w = b.com[:, 1] - b.com[:, 0]
+        com[bi][:, 0] = np.maximum(b.com[:, 0], com[bi][:, 0] - 1e-7 * w - 1e-12)
+        com[bi][:, 1] = np.minimum(b.com[:, 1], com[bi][:, 1] + 1e-7 * w + 1e-12)
+    return Level2(rho, rho_min, lo, hi, com, inflation, lp_count, len(work_all), warnings)
+
+
+# --------------------------------------------------------------------------- level 1
+
+
+@dataclass
+class Level1:
+    """Per joint (configured order): the calibrated ``disturbance`` (n, 2) N·m, the
+    friction intervals ``viscous``/``coulomb`` (n, 2) when fitted (else None), the
+    tightest mean filtered envelope width ``width`` (n,) N·m, and ``needed`` (n, 2) the
+    disturbance before the margin."""
+
+    disturbance: FloatArray
+    needed: FloatArray
+    width: FloatArray
+    viscous: FloatArray | None = None
+    coulomb: FloatArray | None = None
+    lp_count: int = 0
+
+
+def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: float,
+           friction: bool, method: Method = "exact") -> Level1:
+    """The smallest per-joint ``[d]`` (and with ``friction``, viscous and Coulomb
+    intervals) for which the filtered envelope of ``model``'s box contains every used
+    sample of ``data``; then ``[d]`` widened by ``margin`` x the mean envelope width
+    (half on each side)."""
+    cfg = model.config
+    n, t = cfg.n, data.size
+    zero = np.zeros((n, 2))
+    jb = model.joint_box
+    inv = np.argsort(model.perm)
+    # the envelope of everything but the calibrated terms
+    base = model.with_terms(disturbance=False, viscous=not friction, coulomb=not friction)
+    from dataclasses import replace as dc_replace
+
+    # keep the acceleration error (with_terms drops it) and coulomb_extra
+    base = dc_replace(base, joint_box=dc_replace(
+        base.joint_box, accel_error=jb.accel_error,
+        coulomb_extra=jb.coulomb_extra if friction else base.joint_box.coulomb_extra))
+    with np.errstate(all="ignore"):
+        env = torque_envelope(base, data.q, data.qd, (data.qdd, data.qdd), method=method)
+    finite: BoolArray = np.asarray(np.isfinite(env.lower).all(axis=1)
+                                   & np.isfinite(env.upper).all(axis=1), dtype=bool)
+    use = use & finite
+    lo0 = np.where(finite[:, None], env.lower, 0.0)
+    hi0 = np.where(finite[:, None], env.upper, 0.0)
+    tau = np.where(finite[:, None], data.tau, 0.0)
+    x_f = filter_all(data, tau)
+    k = 6 if friction else 2
+    # per-sample coefficients of (d_lo, d_hi, v_lo, v_hi, c_lo, c_hi) in lower / upper
+    alpha = np.zeros((t, n, k))
+    beta = np.zeros((t, n, k))
+    alpha[:, :, 0] = 1.0
+    beta[:, :, 1] = 1.0
+    if friction:
+        qd = data.qd
+        pos = qd >= 0
+        alpha[:, :, 2] = np.where(pos, qd, 0.0)
+        alpha[:, :, 3] = np.where(pos, 0.0, qd)
+        beta[:, :, 3] = np.where(pos, qd, 0.0)
+        beta[:, :, 2] = np.where(pos, 0.0, qd)
+        sg = coulomb_sign(cfg, qd)
+        alpha[:, :, 4] = np.where(sg > 0, 1.0, 0.0)
+        alpha[:, :, 5] = np.where(sg > 0, 0.0, -1.0)
+        beta[:, :, 5] = np.where(sg < 0, 0.0, 1.0)
+        beta[:, :, 4] = np.where(sg < 0, -1.0, 0.0)
+    fl0, fu0 = filter_bounds(data, lo0, hi0)
+    if all(np.all(lg.h >= 0) for lg in data.logs):
+        fa = filter_all(data, alpha.reshape(t, n * k), "h+").reshape(t, n, k)
+        fb = filter_all(data, beta.reshape(t, n * k), "h+").reshape(t, n, k)
+    else:
+        ap = filter_all(data, alpha.reshape(t, n * k), "h+").reshape(t, n, k)
+        am = filter_all(data, alpha.reshape(t, n * k), "h-").reshape(t, n, k)
+        bp = filter_all(data, beta.reshape(t, n * k), "h+").reshape(t, n, k)
+        bm = filter_all(data, beta.reshape(t, n * k), "h-").reshape(t, n, k)
+        fa, fb = ap - bm, bp - am
+    dist = np.zeros((n, 2))
+    needed = np.zeros((n, 2))
+    width = np.zeros(n)
+    vis = np.zeros((n, 2)) if friction else None
+    cou = np.zeros((n, 2)) if friction else None
+    lp_count = 0
+    idx = np.flatnonzero(use)
+    if idx.size == 0:
+        raise CalibrationError("calibrate: no usable sample left")
+    for j in range(n):
+        # rows: FL(z) <= x  and  x <= FU(z)
+        a = np.concatenate([fa[idx, j], -fb[idx, j]])
+        b = np.concatenate([x_f[idx, j] - fl0[idx, j], fu0[idx, j] - x_f[idx, j]])
+        cobj = (fb[idx, j] - fa[idx, j]).mean(axis=0)
+        extra = []
+        for lo_i, hi_i in ((0, 1), (2, 3), (4, 5))[: k // 2]:
+            e = np.zeros(k)
+            e[lo_i], e[hi_i] = 1.0, -1.0
+            extra.append(e)
+        lb = np.full(k, -np.inf)
+        if friction:
+            lb[2:] = 0.0
+        src = DenseRows(a, b)
+        scale = float(np.abs(x_f[idx, j]).max() + np.abs(fl0[idx, j]).max()
+                      + np.abs(fu0[idx, j]).max()) + 1e-300
+        ex0 = b.copy()
+        order = np.argsort(ex0)
+        work = set(order[:200].tolist()) | set(
+            np.linspace(0, b.size - 1, min(b.size, 200)).astype(int).tolist())
+        prob = Problem(cobj, src, lb, np.full(k, np.inf), np.array(extra), np.zeros(len(extra)),
+                       work=work, tol=1e-10 * scale)
+        sol = solve(prob, f"the disturbance of {cfg.joints[j]}")
+        lp_count += prob.lp_count
+        if sol.status != "optimal":
+            raise CalibrationError(f"calibrate: {cfg.joints[j]}: no disturbance interval "
+                                   "contains the data")
+        z = sol.z
+        # among the narrowest solutions, the one with the largest clearance s on both
+        # sides (centres [d] when the box alone already covers the data)
+        src2 = DenseRows(np.concatenate([a, np.ones((a.shape[0], 1))], axis=1), b)
+        ext2 = np.concatenate([np.array(extra), np.zeros((len(extra), 1))], axis=1)
+        ext2 = np.concatenate([ext2, np.concatenate([cobj, [0.0]])[None]], axis=0)
+        b2 = np.concatenate([np.zeros(len(extra)), [float(cobj @ z) + 1e-9 * scale]])
+        c2 = np.zeros(k + 1)
+        c2[-1] = -1.0
+        prob2 = Problem(c2, src2, np.concatenate([lb, [0.0]]), np.full(k + 1, np.inf), ext2,
+                        b2, work=set(prob.work), tol=1e-10 * scale)
+        sol2 = solve(prob2, f"the disturbance of {cfg.joints[j]} (centring)")
+        lp_count += prob2.lp_count
+        if sol2.status == "optimal":
+            z = sol2.z[:k]
+        w = float((fu0[idx, j] - fl0[idx, j]).mean() + cobj @ z)
+        needed[j] = z[0:2]
+        # outward: the LP's tolerance, the detector's own rounding margins, the margin
+        eps = 1e-7 * scale
+        half = 0.5 * margin * max(w, 0.0)
+        dist[j] = [float(down(np.array(z[0] - half - eps))), float(up(np.array(z[1] + half + eps)))]
+        width[j] = w
+        if vis is not None and cou is not None:
+            vis[j] = [max(0.0, z[2] - eps), z[3] + eps]
+            cou[j] = [max(0.0, z[4] - eps), z[5] + eps]
+    del zero, inv
+    return Level1(dist, needed, width, vis, cou, lp_count)

@@ -1,0 +1,150 @@
+"""``iacli calibrate`` (registered on the app in :mod:`iacli.cli.main`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from iacli.cli.main import (
+    ConfigArg,
+    MethodChoice,
+    OutputFormat,
+    VerboseOpt,
+    _log_level,
+    app,
+    handle_errors,
+)
+
+
+def parse_margin(text: str) -> float:
+    """``10%`` or ``0.1`` -> 0.1 (a bare number above 1 is refused as ambiguous)."""
+    from iacli.errors import ConfigError
+
+    s = text.strip()
+    try:
+        if s.endswith("%"):
+            v = float(s[:-1]) / 100.0
+        else:
+            v = float(s)
+            if v > 1:
+                raise ConfigError(f"--margin: {text!r} is ambiguous: write {s}% or "
+                                  f"{v / 100:g}")
+    except ValueError:
+        raise ConfigError(f"--margin: expected a percentage like 10% or a fraction like "
+                          f"0.1, got {text!r}") from None
+    if not (v >= 0 and v < 1e6):
+        raise ConfigError(f"--margin: must be >= 0, got {text!r}")
+    return v
+
+
+@app.command()
+@handle_errors
+def calibrate(
+    config: ConfigArg,
+    logs: Annotated[list[Path], typer.Argument(
+        help="Free-motion logs (no contact): .csv, ROS 1 .bag, ROS 2 bag, plain .mcap.",
+        metavar="LOG...", show_default=False)],
+    out: Annotated[Path, typer.Option(
+        "--out", "-o", metavar="CALIBRATED.yaml",
+        help="The calibrated config to write (the URDF path is made relative to it).",
+        show_default=False)],
+    margin: Annotated[str, typer.Option(
+        help="Headroom: the envelope this much wider than the tightest one containing the "
+        "logs (and level 2's fitted noise bound this much larger).")] = "10%",
+    hold_out: Annotated[list[Path] | None, typer.Option(
+        "--hold-out", metavar="LOG",
+        help="Free-motion logs not used for calibration: replayed through the detector with "
+        "the declared and the calibrated config (false alarms, width). Repeatable.")] = None,
+    level: Annotated[int, typer.Option(
+        min=1, max=2, help="1: disturbance (and --friction) only; 2: set-membership "
+        "identification of every parameter the config gives as an interval first.")] = 2,
+    friction: Annotated[bool, typer.Option(
+        "--friction", help="Level 1 also fits viscous and Coulomb friction intervals.")
+    ] = False,
+    noise: Annotated[str, typer.Option(
+        help="Level 2's bound on what the model leaves unexplained: declared (the config's "
+        "disturbance + coulomb_extra; the true parameters stay inside if it holds) or fit "
+        "(the smallest bound the data allow x (1 + margin): tighter, not guaranteed).")
+    ] = "declared",
+    outliers: Annotated[str, typer.Option(
+        help="exclude: leave flagged spans (contacts, bumps) out of the fit and report "
+        "them; keep: calibrate on them too.")] = "exclude",
+    outlier_sigma: Annotated[float, typer.Option(
+        "--outlier-sigma", min=1.0,
+        help="A sample is an outlier this many robust sigmas beyond the model.")] = 8.0,
+    report: Annotated[Path | None, typer.Option(
+        "--report", metavar="DIR",
+        help="Write report.json, report.md and figures here (default: next to --out, "
+        "CALIBRATED_report/).", show_default=False)] = None,
+    fmt: Annotated[OutputFormat, typer.Option("--format", help="stdout format.")
+                   ] = OutputFormat.table,
+    method: Annotated[MethodChoice, typer.Option(
+        help="Envelope method for the fit and the comparison.")] = MethodChoice.exact,
+    jobs: Annotated[int, typer.Option(
+        "--jobs", "-j", min=0, help="Worker processes for the detector runs; 0: one per "
+        "CPU.")] = 0,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Calibrate the uncertainty box from free-motion logs.
+
+    Writes a config whose box makes every sample of the logs fall inside the filtered
+    envelope, as tight as possible: set-membership identification of the uncertain
+    parameters (level 2, linear programs), then the smallest disturbance [d] per joint
+    (level 1), widened by --margin. Spans the model cannot explain (a contact) are
+    flagged as outliers, not swallowed. Exit codes: 0 calibrated, 2 bad input (or logs
+    that no robot in the declared box explains), 3 internal error.
+    """
+    _log_level(verbose)
+    import json
+
+    from iacli.calibration import CalibrationOptions
+    from iacli.calibration import calibrate as run_calibration
+    from iacli.calibration.evaluate import compare
+    from iacli.config import load_config
+    from iacli.errors import ConfigError
+    from iacli.reports.calibrate_report import (
+        calibrated_yaml,
+        report_dict,
+        summary_table,
+        write_report,
+        write_yaml,
+    )
+    from iacli.reports.detect_report import PlotBuffer, json_safe
+
+    m = parse_margin(margin)
+    cfg = load_config(config)
+    held = list(hold_out or [])
+    for p in [*logs, *held]:
+        if not p.exists():
+            raise ConfigError(f"{p}: log not found")
+    if out.exists() and out.is_dir():
+        raise ConfigError(f"{out}: --out must be a YAML file path, not a directory")
+    if out.resolve() == config.resolve():
+        raise ConfigError(f"{out}: --out would overwrite the declared config")
+    if not out.parent.exists():
+        raise ConfigError(f"{out}: directory {out.parent} does not exist")
+    rep_dir = report if report is not None else out.with_name(out.stem + "_report")
+    opts = CalibrationOptions(level=level, margin=m, friction=friction,
+                              method=method.value, outliers=outliers,
+                              outlier_threshold=outlier_sigma, noise=noise)
+    res = run_calibration(cfg, list(logs), opts)
+    for w in res.warnings:
+        typer.echo(f"iacli: warning: {w}", err=True)
+    text = calibrated_yaml(res, out, list(logs))
+    write_yaml(out, text)
+    new_cfg = load_config(out)       # what the user gets, exactly as written
+    comps = compare(cfg, new_cfg, [(p, "calibration") for p in logs]
+                    + [(p, "hold-out") for p in held], method.value, jobs,
+                    sink=PlotBuffer)
+    inputs = {"config": config, "urdf": cfg.robot.urdf, "calibrated": out,
+              **{f"log{i + 1}": p for i, p in enumerate(logs)},
+              **{f"hold_out{i + 1}": p for i, p in enumerate(held)}}
+    data = report_dict(res, comps, inputs, out)
+    write_report(rep_dir, data, comps, cfg.joints)
+    if fmt is OutputFormat.json:
+        typer.echo(json.dumps(json_safe(data), indent=2, allow_nan=False))
+    else:
+        typer.echo(summary_table(data))
+        typer.echo(f"  report: {rep_dir / 'report.md'}")

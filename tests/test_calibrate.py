@@ -1,0 +1,324 @@
+"""``iacli calibrate``: set-membership identification and disturbance fit.
+
+Two kinds of evidence:
+
+* exact synthetic logs: torques from pinocchio's ``rnea`` for a robot at a corner of the
+  declared box plus friction and a bounded disturbance, with the exact acceleration: the
+  calibrated box must contain the truth;
+* simulated logs (:mod:`iacli.simulation`: controller, noise, acceleration error): the box
+  contains the true robot, the calibrated detector raises no false alarm on held-out free
+  motion and still detects collisions, a collision inside a calibration log is flagged
+  (not swallowed into ``[d]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from iacli.calibration import CalibrationError, CalibrationOptions, calibrate
+from iacli.calibration.calibrate import inertia_about_com
+from iacli.calibration.lp import DenseRows, Problem, solve
+from iacli.config import Interval, load_config
+from iacli.config_write import dump_config, fnum
+from iacli.detection.detector import Detector, log_spec
+from iacli.dynamics.model import build_model
+from iacli.logs import open_log
+from iacli.logs.base import LogChunk
+from iacli.logs.write import write_log
+from iacli.simulation import (
+    TrueParams,
+    _pin_model_with,
+    default_collisions,
+    draw_true_params,
+    simulate,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+GUESS = ROOT / "configs" / "lwa4p_guess.yaml"
+
+
+def _events(cfg_path: Path, log: Path) -> list[object]:
+    cfg = load_config(cfg_path)
+    res = Detector(build_model(cfg)).run(open_log(log, log_spec(cfg)))
+    return list(res.events)
+
+
+def _truth_inside(res: object, tp: TrueParams, cfg_path: Path) -> list[str]:
+    """Keys of the calibrated config whose interval misses the true value."""
+    cal = res.config  # type: ignore[attr-defined]
+    model = build_model(cal)
+    bad = []
+    for b in model.uncertain_bodies:
+        t = tp.body(b.name)
+        if not b.mass.lo <= t.mass <= b.mass.hi:
+            bad.append(f"{b.name}.mass {t.mass} not in {b.mass}")
+        for a in range(3):
+            if not b.com[a, 0] <= t.com[a] <= b.com[a, 1]:
+                bad.append(f"{b.name}.com {t.com[a]} not in {b.com[a]}")
+        if b.inertia_scale is not None:
+            k = int(np.argmax(np.abs(b.ic_ref)))
+            s = t.inertia[k] / b.ic_ref[k]
+            if not b.inertia_scale.lo * (1 - 1e-12) <= s <= b.inertia_scale.hi * (1 + 1e-12):
+                bad.append(f"{b.name}.inertia scale {s} not in {b.inertia_scale}")
+        else:
+            assert b.ic_box is not None
+            for k in range(6):
+                if not b.ic_box[k, 0] <= t.inertia[k] <= b.ic_box[k, 1]:
+                    bad.append(f"{b.name}.inertia[{k}]")
+    for j, name in enumerate(cal.joints):
+        for kind, vals in (("coulomb", tp.coulomb), ("viscous", tp.viscous),
+                           ("rotor_inertia", tp.rotor_inertia)):
+            iv = getattr(cal.terms, kind)[j]
+            if not iv.lo <= vals[j] <= iv.hi:
+                bad.append(f"{kind}.{name} {vals[j]} not in {iv}")
+    return bad
+
+
+# --------------------------------------------------------------------------- exact data
+
+
+def _exact_log(tmp: Path, cfg_path: Path, mode: str, seed: int, dist_frac: float = 0.9,
+               duration: float = 6.0) -> tuple[Path, TrueParams]:
+    """Torque log of a robot of the box (``mode``), exact accelerations."""
+    import pinocchio as pin
+
+    cfg = load_config(cfg_path)
+    rm = build_model(cfg)
+    rng = np.random.default_rng(seed)
+    tp = draw_true_params(rm, mode, rng=rng)  # type: ignore[arg-type]
+    inv = np.argsort(rm.perm)
+    pm = _pin_model_with(rm, tp.bodies, np.asarray(tp.rotor_inertia)[inv])
+    data = pm.createData()
+    n = cfg.n
+    dt = 0.002
+    t = np.arange(round(duration / dt)) * dt
+    amp = rng.uniform(0.3, 0.9, n)
+    w = rng.uniform(0.6, 2.2, n)
+    ph = rng.uniform(0, 2 * np.pi, n)
+    q = amp * np.sin(w * t[:, None] + ph)
+    qd = amp * w * np.cos(w * t[:, None] + ph)
+    qdd = -amp * w * w * np.sin(w * t[:, None] + ph)
+    tau = np.empty_like(q)
+    for k in range(t.size):
+        qm = rm.to_pin_q(q[k, inv])
+        tau[k, inv] = pin.rnea(pm, data, qm, qd[k, inv], qdd[k, inv])
+    dl = np.array([iv.lo for iv in cfg.terms.disturbance])
+    dh = np.array([iv.hi for iv in cfg.terms.disturbance])
+    mid, half = 0.5 * (dl + dh), 0.5 * (dh - dl) * dist_frac
+    dist = mid + half * rng.uniform(-1, 1, (t.size, n))
+    tau += (np.asarray(tp.viscous) * qd + np.asarray(tp.coulomb) * np.sign(qd)
+            + np.asarray(tp.coulomb_extra) + dist)
+    chunk = LogChunk(t=t, position=q, velocity=qd, effort=tau, desired_acceleration=qdd)
+    path = tmp / f"exact_{mode}_{seed}.csv"
+    write_log(path, chunk, cfg.joints, "csv")
+    return path, tp
+
+
+@pytest.fixture(scope="module")
+def torque_cfg(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The loose LWA-4P box with a torque signal and no acceleration error."""
+    tmp = tmp_path_factory.mktemp("cal_exact")
+    text = GUESS.read_text().replace("signal: current", "signal: torque").replace(
+        "acceleration_error: {all: [-0.2, 0.2]}", "acceleration_error: {all: 0}").replace(
+        "../samples/lwa4p/lwa4p.urdf", str(ROOT / "samples" / "lwa4p" / "lwa4p.urdf"))
+    p = tmp / "torque.yaml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("mode,seed", [("vertex", 1), ("vertex", 2), ("random", 3)])
+def test_exact_logs_truth_inside(tmp_path: Path, torque_cfg: Path, mode: str, seed: int
+                                 ) -> None:
+    log, tp = _exact_log(tmp_path, torque_cfg, mode, seed)
+    res = calibrate(load_config(torque_cfg), [log])
+    assert res.level2 is not None
+    assert _truth_inside(res, tp, torque_cfg) == []
+    # the data identify something: the box shrank
+    assert any(q.identified for q in res.quantities if not q.key.startswith("disturb"))
+    out = tmp_path / "cal.yaml"
+    out.write_text(dump_config(res.config, out))
+    assert _events(out, log) == []
+
+
+def test_exact_logs_level1_only(tmp_path: Path, torque_cfg: Path) -> None:
+    log, _ = _exact_log(tmp_path, torque_cfg, "random", 5)
+    cfg = load_config(torque_cfg)
+    res = calibrate(cfg, [log], CalibrationOptions(level=1, margin=0.0))
+    assert res.level2 is None
+    assert res.config.links == cfg.links        # the body box is not touched
+    d = res.config.terms.disturbance
+    assert all(iv.hi - iv.lo < 6.0 for iv in d)
+    out = tmp_path / "cal.yaml"
+    out.write_text(dump_config(res.config, out))
+    assert _events(out, log) == []               # margin 0: still contains every sample
+
+
+def test_declared_disturbance_too_small_is_an_error(tmp_path: Path, torque_cfg: Path) -> None:
+    log, _ = _exact_log(tmp_path, torque_cfg, "random", 6)
+    cfg = load_config(torque_cfg)
+    small = replace(cfg, terms=replace(cfg.terms, disturbance=tuple(
+        Interval(-0.01, 0.01) for _ in cfg.joints), coulomb_extra=tuple(
+        Interval(-0.01, 0.01) for _ in cfg.joints)))
+    with pytest.raises(CalibrationError, match="no robot in the declared box"):
+        calibrate(small, [log])
+
+
+# --------------------------------------------------------------------------- simulated
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """One robot of the loose box: three free-motion logs and one with collisions."""
+    tmp = tmp_path_factory.mktemp("cal_sim")
+    cfg = load_config(GUESS)
+    rm = build_model(cfg)
+    tp = draw_true_params(rm, "random", rng=np.random.default_rng(7))
+    out: dict[str, object] = {"tp": tp, "cfg": cfg}
+    dur = 8.0
+    for name, seed, coll in (("free1", 11, False), ("free2", 12, False), ("hold", 13, False),
+                             ("coll", 14, True)):
+        res = simulate(cfg, duration=dur, seed=seed, true_params=tp, model=rm,
+                       collisions=default_collisions(cfg, dur) if coll else ())
+        p = tmp / f"{name}.csv"
+        write_log(p, res.log, cfg.joints, "csv")
+        out[name] = p
+    out["collisions"] = default_collisions(cfg, dur)
+    out["tmp"] = tmp
+    return out
+
+
+@pytest.fixture(scope="module")
+def calibrated(sim: dict[str, object]) -> tuple[object, Path]:
+    cfg = sim["cfg"]
+    res = calibrate(cfg, [sim["free1"], sim["free2"]])  # type: ignore[arg-type, list-item]
+    out = sim["tmp"] / "calibrated.yaml"  # type: ignore[operator]
+    out.write_text(dump_config(res.config, out))
+    return res, out
+
+
+def test_simulated_truth_inside_and_no_false_alarm(sim: dict[str, object],
+                                                   calibrated: tuple[object, Path]) -> None:
+    res, out = calibrated
+    assert _truth_inside(res, sim["tp"], GUESS) == []  # type: ignore[arg-type]
+    assert res.excluded == 0 and res.outliers == []  # type: ignore[attr-defined]
+    for key in ("free1", "free2", "hold"):
+        assert _events(out, sim[key]) == [], key  # type: ignore[arg-type]
+
+
+def test_simulated_envelope_narrower(sim: dict[str, object],
+                                     calibrated: tuple[object, Path]) -> None:
+    _, out = calibrated
+    before = load_config(GUESS)
+    after = load_config(out)
+    for cfg_w in ((before, after),):
+        rb = Detector(build_model(cfg_w[0])).run(open_log(sim["hold"], log_spec(before)))
+        ra = Detector(build_model(cfg_w[1])).run(open_log(sim["hold"], log_spec(after)))
+        ratio = np.array(ra.width_mean) / np.array(rb.width_mean)
+        assert np.all(ratio < 0.95), ratio
+
+
+def test_simulated_collisions_still_detected(sim: dict[str, object],
+                                             calibrated: tuple[object, Path]) -> None:
+    _, out = calibrated
+    events = _events(out, sim["coll"])  # type: ignore[arg-type]
+    for c in sim["collisions"]:  # type: ignore[attr-defined]
+        assert any(e.t_start <= c.t_end and e.t_end >= c.t_start  # type: ignore[attr-defined]
+                   for e in events), c.kind
+
+
+def test_collision_in_calibration_log_is_flagged(sim: dict[str, object],
+                                                 calibrated: tuple[object, Path]) -> None:
+    cfg = sim["cfg"]
+    res = calibrate(cfg, [sim["free1"], sim["coll"]])  # type: ignore[arg-type, list-item]
+    assert res.outliers, "the collisions were not flagged"
+    for c in sim["collisions"]:  # type: ignore[attr-defined]
+        assert any(s.t_start <= c.t_end and s.t_end >= c.t_start for s in res.outliers), c
+    # not swallowed: the calibrated detector still sees both collisions
+    out = sim["tmp"] / "with_coll.yaml"  # type: ignore[operator]
+    out.write_text(dump_config(res.config, out))
+    events = _events(out, sim["coll"])  # type: ignore[arg-type]
+    for c in sim["collisions"]:  # type: ignore[attr-defined]
+        assert any(e.t_start <= c.t_end and e.t_end >= c.t_start for e in events)
+    # keeping them instead widens [d] far beyond the clean calibration's
+    kept = calibrate(cfg, [sim["free1"], sim["coll"]],  # type: ignore[arg-type, list-item]
+                     CalibrationOptions(level=1, outliers="keep"))
+    clean_w = max(iv.hi - iv.lo for iv in calibrated[0].config.terms.disturbance)  # type: ignore[attr-defined]
+    kept_w = max(iv.hi - iv.lo for iv in kept.config.terms.disturbance)
+    assert kept_w > 3 * clean_w
+
+
+# --------------------------------------------------------------------------- pieces
+
+
+def test_constraint_generation_matches_full_lp() -> None:
+    from scipy.optimize import linprog
+
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        k = int(rng.integers(2, 6))
+        a = rng.normal(size=(3000, k))
+        b = rng.uniform(0.5, 2.0, 3000)      # 0 is feasible: a bounded polytope
+        c = rng.normal(size=k)
+        lb, ub = np.full(k, -10.0), np.full(k, 10.0)
+        full = linprog(c, A_ub=a, b_ub=b, bounds=list(zip(lb, ub, strict=True)),
+                       method="highs")
+        sol = solve(Problem(c, DenseRows(a, b), lb, ub), f"trial {trial}")
+        assert sol.status == "optimal"
+        assert abs(sol.value - full.fun) <= 1e-7 * (1 + abs(full.fun))
+        assert np.all(a @ sol.z - b <= 1e-8)
+
+
+def test_charnes_cooper_ratio() -> None:
+    """min x0 / x1 over a polytope with x1 > 0, against a dense grid."""
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(40, 2))
+    b = np.abs(rng.normal(size=40)) + a @ np.array([0.3, 2.0])   # (0.3, 2) strictly inside
+    lb, ub = np.array([-5.0, 0.5]), np.array([5.0, 5.0])
+    sol = solve(Problem(np.array([1.0, 0.0]), DenseRows(a, b), lb, ub, homogeneous_norm=1),
+                "ratio")
+    g0, g1 = np.meshgrid(np.linspace(-5, 5, 801), np.linspace(0.5, 5, 801))
+    pts = np.stack([g0.ravel(), g1.ravel()], 1)
+    ok = (pts @ a.T <= b).all(axis=1)
+    best = (pts[ok, 0] / pts[ok, 1]).min()
+    assert sol.value <= best + 1e-9
+    assert sol.value >= best - 0.02
+
+
+def test_inertia_about_com_encloses() -> None:
+    from iacli.dynamics.spatial import barycentric_to_pi
+
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        m = rng.uniform(0.5, 3)
+        c = rng.uniform(-0.1, 0.1, 3)
+        ic = np.array([0.01, 0.001, 0.02, -0.002, 0.0005, 0.015]) * rng.uniform(0.5, 2)
+        pi = barycentric_to_pi(m, c, ic)
+        io = np.stack([pi[4:] - 1e-4, pi[4:] + 1e-4], 1)
+        encl = inertia_about_com(io, (m * 0.99, m * 1.01),
+                                 np.stack([c - 0.01, c + 0.01], 1))
+        assert np.all(encl[:, 0] <= ic) and np.all(ic <= encl[:, 1])
+
+
+@pytest.mark.parametrize("name", ["lwa4p_detect.yaml", "lwa4p_payload.yaml",
+                                  "lwa4p_guess.yaml"])
+def test_dump_config_round_trip(tmp_path: Path, name: str) -> None:
+    cfg = load_config(ROOT / "configs" / name)
+    out = tmp_path / "sub" / "out.yaml"
+    out.parent.mkdir()
+    out.write_text(dump_config(cfg, out, header=["a header"],
+                               notes={"disturbance." + cfg.joints[0]: "a note"}))
+    back = load_config(out)
+    for f in ("robot", "limits", "terms", "links", "payloads", "trajectory", "detection"):
+        assert getattr(back, f) == getattr(cfg, f), f
+    assert "# a note" in out.read_text()
+
+
+def test_fnum_yaml_floats() -> None:
+    import yaml
+
+    for x in (1e-5, 1.5e20, -0.0, 3.0, 0.1, 2.5e-300, 123456789.125):
+        assert yaml.safe_load(fnum(x)) == x

@@ -3,8 +3,9 @@
 A calibration LP has one pair of rows per sample and joint (10^5-10^6) but few variables
 (tens), and only a few hundred rows are active at the optimum. :func:`solve` keeps a
 working set of rows, solves the LP on it with HiGHS, adds the rows the solution violates
-(most violated first) and repeats until none is violated by more than ``tol``: the result
-is then optimal for the full LP. The working set is shared across calls (the polytope is
+(most violated first) and repeats until no row outside the working set is violated by
+more than ``tol`` (rows inside it hold to HiGHS's own tolerance, 1e-9 after its scaling):
+the result is then optimal for the full LP. The working set is shared across calls (the polytope is
 the same; only the objective changes).
 
 A *row source* gives the rows ``A z <= b`` implicitly: :meth:`RowSource.rows` for a subset
@@ -160,6 +161,10 @@ def solve(p: Problem, what: str) -> Solution:
                                    f"(HiGHS: {msg})")
         ex = p.source.excess(z)
         bad = np.flatnonzero(ex > p.tol)
+        if bad.size:
+            # rows already in the working set are violated only within HiGHS's own
+            # tolerance: not new information
+            bad = bad[~np.isin(bad, idx)]
         if bad.size == 0:
             value = float(p.c @ z)
             if p.homogeneous_norm is not None:

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from iacli.cli.main import app
 
-COMMANDS: tuple[str, ...] = ("check", "bounds", "scale", "detect", "simulate")
+COMMANDS: tuple[str, ...] = ("check", "bounds", "scale", "detect", "simulate", "calibrate")
 
 
 def render() -> str:

@@ -18,6 +18,14 @@ from iacli.reports.detect_report import PlotBuffer, write_json
 from iacli.reports.hashing import sha256_path
 
 
+def short_key(key: str) -> str:
+    """``uncertainty.links.arm_6_link.mass`` -> ``arm_6_link.mass``,
+    ``friction.coulomb.j1`` -> ``coulomb.j1``."""
+    if key.startswith("uncertainty."):
+        return key.split(".", 2)[-1]
+    return key.split(".", 1)[-1] if key.count(".") >= 2 else key
+
+
 def _line_key(q: Quantity) -> str:
     """The YAML line a quantity's comment goes on (``...com.x`` -> ``...com``)."""
     parts = q.key.split(".")
@@ -318,11 +326,11 @@ def summary_table(data: dict[str, Any]) -> str:
              and not q["key"].startswith("disturbance")]
     if ident:
         lines.append("  identified: " + ", ".join(
-            f"{q['key'].split('.', 2)[-1]} {_disp(*q['calibrated'])}" for q in ident[:12])
+            f"{short_key(q['key'])} {_disp(*q['calibrated'])}" for q in ident[:12])
             + (" ..." if len(ident) > 12 else ""))
     if data["not_identified"]:
         lines.append(f"  not identified ({len(data['not_identified'])}): "
-                     + ", ".join(k.split(".", 2)[-1] for k in data["not_identified"][:8])
+                     + ", ".join(short_key(k) for k in data["not_identified"][:8])
                      + (" ..." if len(data["not_identified"]) > 8 else ""))
     return "\n".join(lines)
 

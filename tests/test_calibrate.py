@@ -322,3 +322,23 @@ def test_fnum_yaml_floats() -> None:
 
     for x in (1e-5, 1.5e20, -0.0, 3.0, 0.1, 2.5e-300, 123456789.125):
         assert yaml.safe_load(fnum(x)) == x
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "ros2-mcap"])
+def test_bag_formats_give_the_csv_result(sim: dict[str, object], fmt: str) -> None:
+    """The same log as a ROS 1 bag or a rosbag2 MCAP calibrates to the same box."""
+    cfg = sim["cfg"]
+    csv = sim["free1"]
+    reader = open_log(csv, log_spec(cfg))  # type: ignore[arg-type]
+    chunks = list(reader.chunks(1 << 20))
+    assert len(chunks) == 1
+    bag = sim["tmp"] / f"free1_{fmt}"  # type: ignore[operator]
+    if fmt == "ros1":
+        bag = bag.with_suffix(".bag")
+    write_log(bag, chunks[0], cfg.joints, fmt)  # type: ignore[attr-defined]
+    opt = CalibrationOptions(level=1)
+    a = calibrate(cfg, [csv], opt)  # type: ignore[arg-type, list-item]
+    b = calibrate(cfg, [bag], opt)  # type: ignore[arg-type]
+    da = np.array([[iv.lo, iv.hi] for iv in a.config.terms.disturbance])
+    db = np.array([[iv.lo, iv.hi] for iv in b.config.terms.disturbance])
+    assert np.allclose(da, db, rtol=1e-6, atol=1e-6)

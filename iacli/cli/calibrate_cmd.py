@@ -105,13 +105,14 @@ def calibrate(
     from iacli.config import load_config
     from iacli.errors import ConfigError
     from iacli.reports.calibrate_report import (
+        ResidualBuffer,
         calibrated_yaml,
         report_dict,
         summary_table,
         write_report,
         write_yaml,
     )
-    from iacli.reports.detect_report import PlotBuffer, json_safe
+    from iacli.reports.detect_report import json_safe
 
     m = parse_margin(margin)
     cfg = load_config(config)
@@ -137,7 +138,7 @@ def calibrate(
     new_cfg = load_config(out)       # what the user gets, exactly as written
     comps = compare(cfg, new_cfg, [(p, "calibration") for p in logs]
                     + [(p, "hold-out") for p in held], method.value, jobs,
-                    sink=PlotBuffer)
+                    sink=ResidualBuffer)
     inputs = {"config": config, "urdf": cfg.robot.urdf, "calibrated": out,
               **{f"log{i + 1}": p for i, p in enumerate(logs)},
               **{f"hold_out{i + 1}": p for i, p in enumerate(held)}}

@@ -13,6 +13,7 @@ from iacli import __version__
 from iacli.calibration.calibrate import CalibrationResult, Quantity
 from iacli.calibration.evaluate import Comparison
 from iacli.config_write import dump_config, fnum
+from iacli.detection.detector import DetectedBlock
 from iacli.reports.atomic import atomic_open
 from iacli.reports.detect_report import PlotBuffer, write_json
 from iacli.reports.hashing import sha256_path
@@ -24,6 +25,15 @@ def short_key(key: str) -> str:
     if key.startswith("uncertainty."):
         return key.split(".", 2)[-1]
     return key.split(".", 1)[-1] if key.count(".") >= 2 else key
+
+
+class ResidualBuffer(PlotBuffer):
+    """A :class:`PlotBuffer` of the residual: filtered signal and bounds minus the
+    filtered nominal model of the run's own config."""
+
+    def push(self, b: DetectedBlock) -> None:
+        super().push(DetectedBlock(b.t, b.index, b.signal - b.c0, b.lower - b.c0,
+                                   b.upper - b.c0, b.c0, b.excess))
 
 
 def _line_key(q: Quantity) -> str:
@@ -162,8 +172,9 @@ def report_dict(res: CalibrationResult, comps: list[Comparison], inputs: dict[st
 
 
 def calibration_figure(path: Path, c: Comparison, joints: tuple[str, ...], unit: str) -> None:
-    """Per joint: the filtered signal against the declared and the calibrated filtered
-    bounds, calibrated events shaded."""
+    """Per joint: the residual (filtered signal minus the filtered nominal model) against
+    the declared and the calibrated filtered bounds (each relative to its own config's
+    nominal model), calibrated events shaded."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -184,7 +195,7 @@ def calibration_figure(path: Path, c: Comparison, joints: tuple[str, ...], unit:
         ax.plot(tb, mxb[:, 2 * n + k], color="0.6", lw=0.6)
         ax.fill_between(ta, mna[:, n + k], mxa[:, 2 * n + k], color="tab:green", alpha=0.3,
                         lw=0, label="calibrated bounds")
-        ax.fill_between(ta, mna[:, k], mxa[:, k], color="k", lw=0.5, label="filtered signal")
+        ax.fill_between(ta, mna[:, k], mxa[:, k], color="k", lw=0.5, label="residual")
         for e in c.after.events:
             if joints[k] in e.peaks:
                 ax.axvspan(e.t_start, max(e.t_end, e.t_start + 1e-3), color="tab:red",
@@ -237,7 +248,8 @@ def write_report(out: Path, data: dict[str, Any], comps: list[Comparison],
     figs = ["width.png"]
     width_figure(out / "width.png", data)
     for i, c in enumerate(comps[:8]):
-        if isinstance(c.sink_after, PlotBuffer) and isinstance(c.sink_before, PlotBuffer):
+        if isinstance(c.sink_after, ResidualBuffer) and isinstance(c.sink_before,
+                                                                   ResidualBuffer):
             name = f"residuals_{i + 1}_{c.role}.png"
             calibration_figure(out / name, c, joints, data["signal_unit"])
             figs.append(name)

@@ -379,7 +379,7 @@ def _payloads(ctx: _Ctx, obj: Any, key: str, info: UrdfInfo) -> tuple[Payload, .
     if obj is None:
         return ()
     items = obj if isinstance(obj, list) else [obj]
-    out = []
+    out: list[Payload] = []
     for idx, it in enumerate(items):
         k = f"{key}[{idx}]" if isinstance(obj, list) else key
         m = ctx.mapping(it, k, ("name", "link", "mass", "com", "inertia"))
@@ -397,6 +397,11 @@ def _payloads(ctx: _Ctx, obj: Any, key: str, info: UrdfInfo) -> tuple[Payload, .
         im = ctx.mapping(m.get("inertia"), ikey, INERTIA_KEYS)
         inertia = _inertia_entries(ctx, im, ikey, (0.0,) * 6)
         name = str(m.get("name", f"payload{idx}" if isinstance(obj, list) else "payload"))
+        if any(p.name == name for p in out):
+            raise ctx.fail(_join(k, "name"), f"payload name {name!r} is used twice")
+        if name in info.links:
+            raise ctx.fail(_join(k, "name"), f"payload name {name!r} is a link of "
+                           f"{info.path.name}: choose another name")
         out.append(Payload(name, link, mass, com, inertia))
     return tuple(out)
 

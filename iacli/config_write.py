@@ -39,18 +39,19 @@ def fival(iv: Interval) -> str:
 
 
 def _q(s: str) -> str:
-    """A YAML scalar for a name (quoted when it could be read as something else)."""
-    safe = s and all(c.isalnum() or c in "_-./" for c in s) and s[0] not in "-." \
-        and s.lower() not in ("yes", "no", "on", "off", "true", "false", "null", "y", "n")
-    return s if safe and not _is_number(s) else '"' + s.replace('"', '\\"') + '"'
+    """A YAML scalar for a name: plain when YAML reads it back as the same string, else
+    double-quoted (JSON string syntax is valid YAML)."""
+    import json
 
+    import yaml
 
-def _is_number(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
+    plain = bool(s) and all(c.isalnum() or c in "_-./" for c in s) and s[0] not in "-."
+    if plain:
+        try:
+            plain = yaml.safe_load(s) == s
+        except yaml.YAMLError:
+            plain = False
+    return s if plain else json.dumps(s, ensure_ascii=False)
 
 
 class _Writer:

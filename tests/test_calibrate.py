@@ -82,7 +82,8 @@ def _truth_inside(res: object, tp: TrueParams, cfg_path: Path) -> list[str]:
 
 
 def _exact_log(tmp: Path, cfg_path: Path, mode: str, seed: int, dist_frac: float = 0.9,
-               duration: float = 6.0) -> tuple[Path, TrueParams]:
+               duration: float = 6.0, t: np.ndarray | None = None,
+               name: str | None = None) -> tuple[Path, TrueParams]:
     """Torque log of a robot of the box (``mode``), exact accelerations."""
     import pinocchio as pin
 
@@ -94,8 +95,8 @@ def _exact_log(tmp: Path, cfg_path: Path, mode: str, seed: int, dist_frac: float
     pm = _pin_model_with(rm, tp.bodies, np.asarray(tp.rotor_inertia)[inv])
     data = pm.createData()
     n = cfg.n
-    dt = 0.002
-    t = np.arange(round(duration / dt)) * dt
+    if t is None:
+        t = np.arange(round(duration / 0.002)) * 0.002
     amp = rng.uniform(0.3, 0.9, n)
     w = rng.uniform(0.6, 2.2, n)
     ph = rng.uniform(0, 2 * np.pi, n)
@@ -113,7 +114,7 @@ def _exact_log(tmp: Path, cfg_path: Path, mode: str, seed: int, dist_frac: float
     tau += (np.asarray(tp.viscous) * qd + np.asarray(tp.coulomb) * np.sign(qd)
             + np.asarray(tp.coulomb_extra) + dist)
     chunk = LogChunk(t=t, position=q, velocity=qd, effort=tau, desired_acceleration=qdd)
-    path = tmp / f"exact_{mode}_{seed}.csv"
+    path = tmp / (name or f"exact_{mode}_{seed}.csv")
     write_log(path, chunk, cfg.joints, "csv")
     return path, tp
 
@@ -342,3 +343,77 @@ def test_bag_formats_give_the_csv_result(sim: dict[str, object], fmt: str) -> No
     da = np.array([[iv.lo, iv.hi] for iv in a.config.terms.disturbance])
     db = np.array([[iv.lo, iv.hi] for iv in b.config.terms.disturbance])
     assert np.allclose(da, db, rtol=1e-6, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- review fixes
+
+
+def _variant(tmp: Path, base: Path, old: str, new: str) -> Path:
+    text = base.read_text()
+    assert old in text
+    p = tmp / f"variant_{abs(hash(new)) % 10**8}.yaml"
+    p.write_text(text.replace(old, new))
+    return p
+
+
+def test_rate_change_uses_the_detectors_filter_rate(tmp_path: Path, torque_cfg: Path) -> None:
+    """500 Hz then 1 kHz: calibrate must build the filter the detector builds."""
+    t = np.concatenate([np.arange(2250) * 0.002, 4.5 + np.arange(6000) * 0.001])
+    log, _ = _exact_log(tmp_path, torque_cfg, "vertex", 3, t=t)
+    res = calibrate(load_config(torque_cfg), [log])
+    out = tmp_path / "cal.yaml"
+    out.write_text(dump_config(res.config, out))
+    cfg = load_config(out)
+    r = Detector(build_model(cfg)).run(open_log(log, log_spec(cfg)))
+    assert res.data.logs[0].fs == r.filter["sample_rate_hz"]
+    assert r.events == []
+
+
+def test_non_finite_rows_dropped_as_detect_does(tmp_path: Path, torque_cfg: Path) -> None:
+    log, _ = _exact_log(tmp_path, torque_cfg, "random", 4, duration=4.0)
+    lines = log.read_text().splitlines()
+    head = next(i for i, ln in enumerate(lines) if not ln.startswith("#"))
+    col = lines[head].split(",").index("arm_1_joint/velocity")
+    for row in (head + 1001, head + 1501):
+        parts = lines[row].split(",")
+        parts[col] = "1e300"
+        lines[row] = ",".join(parts)
+    bad = tmp_path / "glitch.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    res = calibrate(load_config(torque_cfg), [bad])
+    assert res.dropped == 2
+    assert any("non-finite envelope dropped" in w for w in res.warnings)
+    out = tmp_path / "cal.yaml"
+    out.write_text(dump_config(res.config, out))
+    assert _events(out, bad) == []
+
+
+def test_segment_starts_are_not_outliers(tmp_path: Path, torque_cfg: Path) -> None:
+    """Butterworth, an interruption: the restarted filter's noisier first samples are
+    scored with the filter's noise gain, not flagged."""
+    cfgp = _variant(tmp_path, torque_cfg, "filter: {type: lowpass, order: 1, cutoff_hz: 10}",
+                    "filter: {type: butterworth, order: 2, cutoff_hz: 10}")
+    t = np.concatenate([np.arange(900) * 0.002, 2.0 + np.arange(3) * 0.002,
+                        3.0 + np.arange(700) * 0.002])
+    log, tp = _exact_log(tmp_path, cfgp, "vertex", 9, t=t)
+    res = calibrate(load_config(cfgp), [log])
+    assert [s for s in res.outliers if s.declared_exceeded] == []
+    assert _truth_inside(res, tp, cfgp) == []
+    out = tmp_path / "cal.yaml"
+    out.write_text(dump_config(res.config, out))
+    assert _events(out, log) == []
+
+
+def test_friction_fit_needs_level_1(torque_cfg: Path) -> None:
+    with pytest.raises(CalibrationError, match="use --level 1 --friction"):
+        calibrate(load_config(torque_cfg), [], CalibrationOptions(friction=True))
+
+
+def test_dump_config_quotes_names_yaml_would_retype() -> None:
+    import yaml
+
+    from iacli.config_write import _q
+
+    for s in ("0x1A", "0b101", "2001-01-01", "a\\b", "yes", "1e3", "~", "null", "j:1",
+              "ä_joint", 'qu"ote', "plain_name", "1_0"):
+        assert yaml.safe_load(f"k: {_q(s)}")["k"] == s, s

@@ -80,6 +80,7 @@ def test_bad_paths(tmp_path: Path) -> None:
         ([str(tmp_path / "nope.csv"), "--out", str(tmp_path / "c.yaml")], "log not found"),
         ([str(FREE), "--out", str(tmp_path)], "must be a YAML file path"),
         ([str(FREE), "--out", str(GUESS)], "would overwrite the declared config"),
+        ([str(FREE), "--out", str(tmp_path / "c.txt")], "must end in .yaml or .yml"),
         ([str(FREE), "--out", str(tmp_path / "no" / "c.yaml")], "does not exist"),
     ]
     garbage = tmp_path / "garbage.csv"

@@ -225,6 +225,16 @@ MUTATIONS = [
         "unknown key (allowed: name, link, mass, com, inertia)",
         id="unknown-key-payload"),
     pytest.param(
+        lambda d: set_in(d, "uncertainty.payload", [
+            {"name": "tool", "link": "arm_6_link", "mass": 1.0},
+            {"name": "tool", "link": "arm_4_link", "mass": 1.0}]),
+        "uncertainty.payload[1].name", "payload name 'tool' is used twice",
+        id="payload-name-twice"),
+    pytest.param(
+        _payload(name="arm_3_link", link="arm_6_link", mass=1.0), "uncertainty.payload.name",
+        "payload name 'arm_3_link' is a link of lwa4p.urdf: choose another name",
+        id="payload-named-like-a-link"),
+    pytest.param(
         lambda d: set_in(d, "limits.voltage", {"all": [-48, 48]}), "limits.voltage",
         "unknown key (allowed: torque, current, velocity, acceleration)",
         id="unknown-key-limits"),

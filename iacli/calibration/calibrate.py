@@ -39,9 +39,14 @@ from iacli.calibration.identify import (
     robust_fit,
 )
 from iacli.calibration.lp import CalibrationError
-from iacli.calibration.regression import FilteredModel, build_regression, filter_bounds
+from iacli.calibration.regression import (
+    FilteredModel,
+    build_regression,
+    filter_all,
+    filter_bounds,
+)
 from iacli.config import INERTIA_KEYS, Config, Interval, LinkUncertainty, Payload
-from iacli.dynamics.envelope import Method
+from iacli.dynamics.envelope import Method, torque_envelope
 from iacli.dynamics.interval import exact_down, exact_up
 from iacli.dynamics.model import BodyBox, RobotModel, build_model
 
@@ -104,6 +109,8 @@ class CalibrationResult:
     data: CalibrationData = field(repr=False)
     used: int
     excluded: int
+    dropped: int
+    """Samples dropped for a non-finite envelope (before ``used``)."""
     outliers: list[OutlierSpan]
     sigma: list[float]
     quantities: list[Quantity]
@@ -196,7 +203,8 @@ def _apply_level2(cfg: Config, model: RobotModel, fm: FilteredModel, l2: Level2
             key = f"uncertainty.links.{b.name}"
             inert = info.links[b.name]
             com0 = inert.com if inert is not None else np.zeros(3)
-            offs = tuple(Interval(exact_down(Fraction(com[a, 0]) - Fraction(com0[a])),
+            offs = tuple(lu.com_offset[a] if np.array_equal(com[a], b.com[a]) else
+                         Interval(exact_down(Fraction(com[a, 0]) - Fraction(com0[a])),
                                   exact_up(Fraction(com[a, 1]) - Fraction(com0[a])))
                          for a in range(3))
             offs3 = (offs[0], offs[1], offs[2])
@@ -264,30 +272,63 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
                                f"{opt.outliers!r}")
     if not (opt.margin >= 0 and math.isfinite(opt.margin)):
         raise CalibrationError(f"calibrate: margin must be >= 0, got {opt.margin}")
+    if opt.friction and opt.level == 2:
+        raise CalibrationError("calibrate: --friction fits friction in level 1 (a minimax "
+                               "fit, not guaranteed to contain the true values); level 2 "
+                               "already identifies the friction intervals the config declares"
+                               " by set membership: use --level 1 --friction")
     model = build_model(cfg)
     data = collect(model, logs)
     warnings: list[str] = []
+    for lg in data.logs:
+        for w in [*lg.result.log.warnings, *lg.result.warnings]:
+            warnings.append(f"{lg.path}: {w}")
+    # the declared envelope: rows where it is not finite are dropped (the filter restarts
+    # after them, as in the detector); where the signal leaves it, no robot of the
+    # declared box explains the data
+    with np.errstate(all="ignore"):
+        env = torque_envelope(model, data.q, data.qd, (data.qdd, data.qdd), method=opt.method)
+    bad = np.asarray(~(np.isfinite(env.lower).all(axis=1) & np.isfinite(env.upper).all(axis=1)
+                       & np.isfinite(data.tau).all(axis=1)), dtype=bool)
+    dropped = int(bad.sum())
+    lower, upper = env.lower, env.upper
+    if dropped:
+        warnings.append(f"{dropped} sample(s) with a non-finite envelope dropped (the "
+                        "filter restarts after each, as in detect)")
+        data = data.drop(bad)
+        lower, upper = lower[~bad], upper[~bad]
+        if data.size == 0:
+            raise CalibrationError("calibrate: no sample with a finite envelope")
+    dl, dh = filter_bounds(data, lower, upper)
+    x_f = filter_all(data, data.tau)
+    outside = (x_f < dl) | (x_f > dh)
     fm = build_regression(model, data, opt.method)
     use = fm.use.copy()
     theta, c = robust_fit(fm, use)
     excl, spans, sigma = find_outliers(fm, data, theta, c, use, opt.outlier_threshold,
-                                       cfg.detection.merge_gap, cfg.joints)
-    for _ in range(3):           # refit without the flagged spans until they settle
-        if not excl.any():
+                                       cfg.detection.merge_gap, cfg.joints, outside)
+    for _ in range(3 if opt.outliers == "exclude" else 0):   # refit without the outliers
+        if not excl.any() or not (use & ~excl).any():
             break
         theta, c = robust_fit(fm, use & ~excl)
         prev = excl
         excl, spans, sigma = find_outliers(fm, data, theta, c, use, opt.outlier_threshold,
-                                           cfg.detection.merge_gap, cfg.joints,
+                                           cfg.detection.merge_gap, cfg.joints, outside,
                                            clean=use & ~excl)
         if np.array_equal(prev, excl):
             break
     for sp in spans:
-        warnings.append(f"{sp.log}: outlier {sp.t_start:.3f}-{sp.t_end:.3f} s on "
-                        f"{', '.join(sp.joints)} ({sp.score:.0f} sigma beyond the model): "
-                        + ("excluded (a collision or contact? the calibrated detector "
-                           "flags it)" if opt.outliers == "exclude" else "kept (--outliers "
-                           "keep): [d] widened to contain it"))
+        where = (f"{sp.log}: {sp.t_start:.3f}-{sp.t_end:.3f} s on {', '.join(sp.joints)} "
+                 f"({sp.score:.0f} sigma beyond the model")
+        if not sp.declared_exceeded:
+            warnings.append(f"{where}, inside the declared envelope): suspect, kept; if "
+                            "this was a contact, cut it from the log")
+        elif opt.outliers == "exclude":
+            warnings.append(f"{where}, outside the declared envelope): outlier, excluded "
+                            "(a collision or contact? the calibrated detector flags it)")
+        else:
+            warnings.append(f"{where}, outside the declared envelope): outlier, kept "
+                            "(--outliers keep): [d] widened to contain it")
     fit_rows = use & ~excl if opt.outliers == "exclude" else use
     if not fit_rows.any():
         raise CalibrationError("calibrate: every sample was flagged as an outlier")
@@ -330,5 +371,6 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     new_cfg = replace(new_cfg, terms=new_terms)
     return CalibrationResult(new_cfg, cfg, opt, data, int(fm.use.sum()),
                              int((use & excl).sum()) if opt.outliers == "exclude" else 0,
+                             dropped,
                              spans, sigma.tolist(), quantities, l1, l2, identifiable,
                              time.perf_counter() - t0, warnings)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +70,49 @@ class CalibrationData:
         """Every continuous segment as ``(start, stop, h)``."""
         return [(a, b, lg.h) for lg in self.logs for a, b in lg.segments]
 
+    def drop(self, mask: NDArray[np.bool_]) -> CalibrationData:
+        """Without the rows of ``mask`` (T,); the filter restarts after each dropped row,
+        as the detector's does after a sample it cannot use."""
+        keep = ~mask
+        new_index = np.cumsum(keep) - 1          # old row -> new row (for kept rows)
+        logs = []
+        for lg in self.logs:
+            cuts: list[int] = []
+            for a, b in lg.segments:
+                k = np.flatnonzero(keep[a:b]) + a
+                if k.size == 0:
+                    continue
+                # a new segment starts at the first kept row and after every dropped one
+                starts = k[np.concatenate([[True], np.diff(k) > 1])]
+                cuts.extend(int(new_index[s]) for s in starts)
+                cuts.append(int(new_index[k[-1]]) + 1)
+            kept = np.flatnonzero(keep[lg.start:lg.stop])
+            start = int(new_index[lg.start + kept[0]]) if kept.size else 0
+            stop = start + kept.size
+            segs = sorted(set(cuts) | {start, stop})
+            logs.append(replace(lg, start=start, stop=stop,
+                                segments=[(a, b) for a, b in itertools.pairwise(segs)
+                                          if b > a]))
+        return CalibrationData(self.t[keep], self.q[keep], self.qd[keep], self.qdd[keep],
+                               self.tau[keep], [lg for lg in logs if lg.stop > lg.start])
+
+    def noise_gain(self) -> FloatArray:
+        """(T,) standard deviation of the filtered white noise at each row relative to the
+        steady state: larger just after a filter restart (the held first sample)."""
+        out = np.ones(self.size)
+        for lg in self.logs:
+            h = lg.h
+            tail = np.cumsum(h[::-1])[::-1]                    # sum_{i >= k} h_i
+            head = np.concatenate([[0.0], np.cumsum(h * h)])[:-1]   # sum_{i < k} h_i^2
+            steady = float(h @ h)
+            if steady <= 0:
+                continue
+            g = np.sqrt((head + tail * tail) / steady)
+            for a, b in lg.segments:
+                m = min(b - a, g.size)
+                out[a:a + m] = np.maximum(g[:m], 1.0)
+        return out
+
 
 def torque_constant(cfg: Config) -> FloatArray | None:
     """(n,) N·m/A when the signal is a current (must be a point per joint), else None."""
@@ -98,9 +141,7 @@ def collect(model: RobotModel, paths: list[Path]) -> CalibrationData:
         res, blocks = det.prepared(reader)
         start = row
         cuts: list[int] = []
-        times: list[FloatArray] = []
         for b in blocks:
-            times.append(b.t)
             cuts.extend((row + np.flatnonzero(b.restart)).tolist())
             parts["t"].append(b.t)
             parts["q"].append(b.q)
@@ -111,8 +152,7 @@ def collect(model: RobotModel, paths: list[Path]) -> CalibrationData:
         if row == start:
             raise LogError(f"{reader.report.path}: no usable samples (read "
                            f"{reader.report.samples})")
-        steps = np.diff(np.concatenate(times))
-        fs = 1.0 / float(np.median(steps)) if steps.size else 0.0
+        fs = float(res.filter.get("sample_rate_hz", 0.0))   # the detector's own rate
         if not fs > 0:
             raise LogError(f"{reader.report.path}: the log needs at least 2 samples with "
                            "increasing time")

@@ -89,7 +89,11 @@ class SampleRows:
 @dataclass(frozen=True)
 class OutlierSpan:
     """Samples whose filtered residual is ``score`` robust sigmas beyond the model's
-    slack: ``log``, ``t_start``/``t_end`` (s, the log's clock), ``samples``, ``joints``."""
+    slack: ``log``, ``t_start``/``t_end`` (s, the log's clock), ``samples``, ``joints``.
+    ``declared_exceeded``: the filtered signal also leaves the *declared* filtered
+    envelope there (no robot of the declared box explains it: an outlier, excluded);
+    else a *suspect*: unusual but consistent with the declared model, kept and reported.
+    """
 
     log: str
     t_start: float
@@ -97,6 +101,7 @@ class OutlierSpan:
     samples: int
     joints: tuple[str, ...]
     score: float
+    declared_exceeded: bool = True
 
 
 def robust_fit(fm: FilteredModel, use: BoolArray, max_rows: int = 120_000
@@ -137,11 +142,17 @@ def robust_fit(fm: FilteredModel, use: BoolArray, max_rows: int = 120_000
 
 def find_outliers(fm: FilteredModel, data: CalibrationData, theta: FloatArray, c: FloatArray,
                   use: BoolArray, threshold: float, merge_gap: float, joints: tuple[str, ...],
-                  clean: BoolArray | None = None
+                  outside: BoolArray, clean: BoolArray | None = None
                   ) -> tuple[BoolArray, list[OutlierSpan], FloatArray]:
-    """Rows to exclude (dilated by the filter's settling time and ``merge_gap``), the spans,
-    and the robust sigma (n,) of the residual (estimated on the ``clean`` rows, default
-    ``use``; every ``use`` row is tested)."""
+    """Outliers and suspects (:class:`OutlierSpan`) of the fit ``theta``, ``c``.
+
+    A row is flagged when its filtered residual is more than ``threshold`` robust sigmas
+    beyond the model's slack on some joint; the sigma (n,) is estimated on the ``clean``
+    rows (default ``use``) and scaled per row by the filter's noise gain (larger just after
+    a restart). Flagged rows where the signal also leaves the declared filtered envelope
+    (``outside`` (T, n)) are outliers: returned in the exclusion mask, dilated by the
+    filter's settling time and ``merge_gap``. The others are suspects, reported only.
+    """
     r = fm.y - fm.predict(theta) - c[None, :]
     slack = np.maximum(np.abs(fm.e_lo), np.abs(fm.e_hi))
     ru = r[use if clean is None else clean]
@@ -149,33 +160,38 @@ def find_outliers(fm: FilteredModel, data: CalibrationData, theta: FloatArray, c
     sigma = 1.4826 * np.median(np.abs(ru - med), axis=0)
     floor = 1e-9 * np.maximum(np.abs(fm.y[use]).max(axis=0), 1e-300)
     sigma = np.maximum(sigma, floor)
-    score = (np.abs(r - med) - slack) / sigma
+    gain = data.noise_gain()[:, None]
+    score = (np.abs(r - med) - slack) / (sigma[None, :] * gain)
     score[~use] = 0.0
-    flag = (score > threshold).any(axis=1)
-    excl = np.zeros(flag.shape, dtype=bool)
+    hot = score > threshold
+    strong = (hot & outside).any(axis=1)
+    weak = hot.any(axis=1) & ~strong
+    excl = np.zeros(use.shape, dtype=bool)
     spans: list[OutlierSpan] = []
     for lg in data.logs:
         sl = slice(lg.start, lg.stop)
-        hit = np.flatnonzero(flag[sl])
-        if hit.size == 0:
-            continue
         pre = math.ceil(merge_gap * lg.fs)
         post = settle_samples(lg.h) + pre
         m = lg.stop - lg.start
-        ev = np.zeros(m + 1)
-        np.add.at(ev, np.clip(hit - pre, 0, m), 1.0)
-        np.add.at(ev, np.clip(hit + post + 1, 0, m), -1.0)
-        mask = np.cumsum(ev)[:m] > 0
-        excl[sl] = mask
-        # report the flagged samples, grouped where the dilated mask is continuous
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
-        for a, b in zip(edges[0::2], edges[1::2], strict=True):
-            inside = hit[(hit >= a) & (hit < b)]
-            sc = score[lg.start + inside]
-            js = tuple(joints[k] for k in range(len(joints)) if (sc[:, k] > threshold).any())
-            spans.append(OutlierSpan(lg.path, float(data.t[lg.start + inside[0]]),
-                                     float(data.t[lg.start + inside[-1]]), int(inside.size),
-                                     js, float(sc.max())))
+        for flag, is_out in ((strong, True), (weak, False)):
+            hit = np.flatnonzero(flag[sl])
+            if hit.size == 0:
+                continue
+            ev = np.zeros(m + 1)
+            np.add.at(ev, np.clip(hit - pre, 0, m), 1.0)
+            np.add.at(ev, np.clip(hit + post + 1, 0, m), -1.0)
+            mask = np.cumsum(ev)[:m] > 0
+            if is_out:
+                excl[sl] = mask
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+            for a, b in zip(edges[0::2], edges[1::2], strict=True):
+                inside = hit[(hit >= a) & (hit < b)]
+                sc = score[lg.start + inside]
+                js = tuple(joints[k] for k in range(len(joints))
+                           if (sc[:, k] > threshold).any())
+                spans.append(OutlierSpan(lg.path, float(data.t[lg.start + inside[0]]),
+                                         float(data.t[lg.start + inside[-1]]),
+                                         int(inside.size), js, float(sc.max()), is_out))
     return excl, spans, sigma
 
 

@@ -122,11 +122,21 @@ def calibrate(
             raise ConfigError(f"{p}: log not found")
     if out.exists() and out.is_dir():
         raise ConfigError(f"{out}: --out must be a YAML file path, not a directory")
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise ConfigError(f"{out}: --out must end in .yaml or .yml")
     if out.resolve() == config.resolve():
         raise ConfigError(f"{out}: --out would overwrite the declared config")
+    for p in [*logs, *held]:
+        if out.resolve() == p.resolve():
+            raise ConfigError(f"{out}: --out would overwrite the log {p}")
     if not out.parent.exists():
         raise ConfigError(f"{out}: directory {out.parent} does not exist")
     rep_dir = report if report is not None else out.with_name(out.stem + "_report")
+    try:                                 # fail before the work, not after it
+        rep_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{rep_dir}: cannot create the report directory "
+                          f"({exc.strerror or exc})") from None
     opts = CalibrationOptions(level=level, margin=m, friction=friction,
                               method=method.value, outliers=outliers,
                               outlier_threshold=outlier_sigma, noise=noise)

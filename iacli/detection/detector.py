@@ -314,7 +314,9 @@ class Detector:
         """The detector's input stage alone: the log's samples with time checks, velocity
         and acceleration sources and every skip applied (counted in the returned result,
         filled while the iterator is consumed; ``acceleration_source`` set at the end).
-        ``iacli calibrate`` reads logs through this, exactly as ``detect`` does."""
+        ``iacli calibrate`` reads logs through this, exactly as ``detect`` does;
+        ``result.filter["sample_rate_hz"]`` is then the rate :meth:`run` would set its
+        filter for."""
         res = DetectionResult(reader.report.path, reader.report, self.cfg.joints, self.unit,
                               self.method, "", {}, [])
         state = _StreamState(self.cfg.n)
@@ -326,6 +328,10 @@ class Detector:
                     yield p
             res.acceleration_source = state.source or "none"
             res.interruptions = state.interruptions
+            try:                 # the rate run() sets its filter for: the same statistics
+                res.filter = {"sample_rate_hz": state.rate()}
+            except LogError:
+                res.filter = {}
             res.accel_noise = state.noise_estimate()
             self._noise_warning(res)
             for reason, count in state.skipped.items():

@@ -55,6 +55,8 @@ def _disp(lo: float, hi: float) -> str:
 def calibrated_yaml(res: CalibrationResult, out: Path, logs: list[Path]) -> str:
     """The calibrated config as YAML, with a header and per-key comments."""
     o = res.options
+    n_out = sum(s.declared_exceeded for s in res.outliers)
+    n_sus = len(res.outliers) - n_out
     level = ("level 2 (set membership, noise bound: "
              f"{'declared disturbance + coulomb_extra' if o.noise == 'declared' else 'fit'})"
              " then level 1 (disturbance" if o.level == 2 else "level 1 (disturbance")
@@ -67,7 +69,8 @@ def calibrated_yaml(res: CalibrationResult, out: Path, logs: list[Path]) -> str:
         "logs (free motion):",
         *[f"  {p}  sha256 {sha256_path(p)}" for p in logs],
         f"samples used: {res.used - res.excluded}; outlier samples excluded: {res.excluded}"
-        + (f" in {len(res.outliers)} span(s) (see report)" if res.outliers else ""),
+        + (f" in {n_out} span(s) (see report)" if n_out else "")
+        + (f"; suspect spans kept: {n_sus}" if n_sus else ""),
         "The disturbance bounds what the detector sees through detection.filter: keep the",
         "filter (and the acceleration source) when using this file, or calibrate again.",
     ]
@@ -133,9 +136,10 @@ def report_dict(res: CalibrationResult, comps: list[Comparison], inputs: dict[st
                   "truncated": lg.result.log.truncated, "lost": lg.result.log.lost,
                   "warnings": [*lg.result.log.warnings, *lg.result.warnings]}
                  for lg in res.data.logs],
-        "samples": {"total": res.data.size, "used": res.used - res.excluded,
+        "samples": {"total": res.data.size + res.dropped, "used": res.used - res.excluded,
                     "excluded_outliers": res.excluded,
-                    "unusable": res.data.size - res.used},
+                    "dropped_non_finite_envelope": res.dropped,
+                    "unusable": res.data.size - res.used + res.dropped},
         "outliers": [vars(s) for s in res.outliers],
         "residual_sigma_Nm": dict(zip(cfg.joints, res.sigma, strict=True)),
         "level2": None if l2 is None else {
@@ -277,12 +281,16 @@ def markdown(data: dict[str, Any], figures: list[str]) -> str:
     for w in data["warnings"]:
         lines.append(f"- warning: {w}")
     if data["outliers"]:
-        lines += ["", "## Outliers (excluded from the fit)" if o["outliers"] == "exclude"
-                  else "## Outliers (kept)", "",
-                  "| log | start [s] | end [s] | samples | joints | sigma |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["", "## Outliers and suspects", "",
+                  "Outliers leave the declared envelope (no robot of the declared box explains "
+                  "them): " + ("excluded from the fit" if o["outliers"] == "exclude" else
+                               "kept (`--outliers keep`)") + ". Suspects are unusual but "
+                  "inside the declared envelope: kept.", "",
+                  "| kind | log | start [s] | end [s] | samples | joints | sigma |",
+                  "|---|---|---|---|---|---|---|"]
         for s in data["outliers"]:
-            lines.append(f"| `{s['log']}` | {s['t_start']:.3f} | {s['t_end']:.3f} | "
+            kind = "outlier" if s["declared_exceeded"] else "suspect"
+            lines.append(f"| {kind} | `{s['log']}` | {s['t_start']:.3f} | {s['t_end']:.3f} | "
                          f"{s['samples']} | {', '.join(s['joints'])} | {s['score']:.0f} |")
     lines += ["", f"## Envelope width per joint (filtered, mean, {u})", "",
               "| joint | declared | calibrated | ratio |" +
@@ -320,7 +328,9 @@ def summary_table(data: dict[str, Any]) -> str:
              f"{100 * data['options']['margin']:g} %)",
              f"  samples used {data['samples']['used']} of {data['samples']['total']}, "
              f"outlier samples excluded {data['samples']['excluded_outliers']} in "
-             f"{len(data['outliers'])} span(s)",
+             f"{sum(s['declared_exceeded'] for s in data['outliers'])} span(s)"
+             + (f", suspect spans kept {sum(not s['declared_exceeded'] for s in data['outliers'])}"
+                if any(not s["declared_exceeded"] for s in data["outliers"]) else ""),
              f"  false alarms, calibration logs: {fa['calibration_logs']['before']} declared -> "
              f"{fa['calibration_logs']['after']} calibrated"]
     if fa["hold_out_logs"] is not None:

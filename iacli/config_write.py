@@ -40,9 +40,7 @@ def fival(iv: Interval) -> str:
 
 def _q(s: str) -> str:
     """A YAML scalar for a name: plain when YAML reads it back as the same string, else
-    double-quoted (JSON string syntax is valid YAML)."""
-    import json
-
+    double-quoted with every non-printable character escaped."""
     import yaml
 
     plain = bool(s) and all(c.isalnum() or c in "_-./" for c in s) and s[0] not in "-."
@@ -51,7 +49,23 @@ def _q(s: str) -> str:
             plain = yaml.safe_load(s) == s
         except yaml.YAMLError:
             plain = False
-    return s if plain else json.dumps(s, ensure_ascii=False)
+    if plain:
+        return s
+    out = ['"']
+    for ch in s:
+        code = ord(ch)
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ch.isprintable() and ch not in "\x85\u2028\u2029\ufeff":
+            out.append(ch)
+        elif code <= 0xFF:
+            out.append(f"\\x{code:02x}")
+        elif code <= 0xFFFF:
+            out.append(f"\\u{code:04x}")
+        else:
+            out.append(f"\\U{code:08x}")
+    out.append('"')
+    return "".join(out)
 
 
 class _Writer:

@@ -417,3 +417,41 @@ def test_dump_config_quotes_names_yaml_would_retype() -> None:
     for s in ("0x1A", "0b101", "2001-01-01", "a\\b", "yes", "1e3", "~", "null", "j:1",
               "ä_joint", 'qu"ote', "plain_name", "1_0"):
         assert yaml.safe_load(f"k: {_q(s)}")["k"] == s, s
+
+
+def test_contact_inside_the_declared_box_is_not_swallowed(tmp_path: Path,
+                                                          torque_cfg: Path) -> None:
+    """A 4 N·m push, inside the declared envelope: still flagged and excluded from the
+    fit (not absorbed), and the box still contains the truth."""
+    log, tp = _exact_log(tmp_path, torque_cfg, "random", 21, dist_frac=0.1, duration=8.0)
+    lines = log.read_text().splitlines()
+    head = next(i for i, ln in enumerate(lines) if not ln.startswith("#"))
+    col = lines[head].split(",").index("arm_1_joint/effort")
+    for row in range(head + 1 + 1500, head + 1 + 1600):       # 3.0-3.2 s
+        parts = lines[row].split(",")
+        parts[col] = repr(float(parts[col]) + 4.0)
+        lines[row] = ",".join(parts)
+    pushed = tmp_path / "pushed.csv"
+    pushed.write_text("\n".join(lines) + "\n")
+    res = calibrate(load_config(torque_cfg), [pushed])
+    assert any(s.t_start <= 3.2 and s.t_end >= 3.0 and not s.declared_exceeded
+               for s in res.outliers)
+    assert _truth_inside(res, tp, torque_cfg) == []
+    assert res.excluded >= 100
+
+
+def test_a_log_without_finite_envelope_is_an_error(tmp_path: Path, torque_cfg: Path) -> None:
+    from iacli.errors import LogError
+
+    good, _ = _exact_log(tmp_path, torque_cfg, "random", 22, duration=2.0)
+    lines = good.read_text().splitlines()
+    head = next(i for i, ln in enumerate(lines) if not ln.startswith("#"))
+    col = lines[head].split(",").index("arm_1_joint/velocity")
+    for row in range(head + 1, len(lines)):
+        parts = lines[row].split(",")
+        parts[col] = "1e300"
+        lines[row] = ",".join(parts)
+    bad = tmp_path / "allbad.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=r"allbad\.csv: no usable samples"):
+        calibrate(load_config(torque_cfg), [good, bad])

@@ -81,6 +81,10 @@ def test_bad_paths(tmp_path: Path) -> None:
         ([str(FREE), "--out", str(tmp_path)], "must be a YAML file path"),
         ([str(FREE), "--out", str(GUESS)], "would overwrite the declared config"),
         ([str(FREE), "--out", str(tmp_path / "c.txt")], "must end in .yaml or .yml"),
+        ([str(FREE), "--out", str(tmp_path / "c.yaml"), "--report", str(tmp_path / "c.yaml")],
+         "--report must differ from --out"),
+        ([str(FREE), "--out", str(tmp_path / "c.yaml"), "--friction"],
+         "use --level 1 --friction"),
         ([str(FREE), "--out", str(tmp_path / "no" / "c.yaml")], "does not exist"),
     ]
     garbage = tmp_path / "garbage.csv"

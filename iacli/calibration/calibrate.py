@@ -49,6 +49,7 @@ from iacli.config import INERTIA_KEYS, Config, Interval, LinkUncertainty, Payloa
 from iacli.dynamics.envelope import Method, torque_envelope
 from iacli.dynamics.interval import exact_down, exact_up
 from iacli.dynamics.model import BodyBox, RobotModel, build_model
+from iacli.errors import LogError
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -258,11 +259,8 @@ def _apply_level2(cfg: Config, model: RobotModel, fm: FilteredModel, l2: Level2
     return new, quantities
 
 
-def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None = None
-              ) -> CalibrationResult:
-    """Calibrate ``cfg`` on free-motion ``logs`` (module docstring)."""
-    t0 = time.perf_counter()
-    opt = options or CalibrationOptions()
+def validate_options(opt: CalibrationOptions) -> None:
+    """Raise :class:`CalibrationError` for an invalid combination of options."""
     if opt.level not in LEVELS:
         raise CalibrationError(f"calibrate: level must be 1 or 2, got {opt.level}")
     if opt.noise not in NOISE_MODES:
@@ -277,6 +275,14 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
                                "fit, not guaranteed to contain the true values); level 2 "
                                "already identifies the friction intervals the config declares"
                                " by set membership: use --level 1 --friction")
+
+
+def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None = None
+              ) -> CalibrationResult:
+    """Calibrate ``cfg`` on free-motion ``logs`` (module docstring)."""
+    t0 = time.perf_counter()
+    opt = options or CalibrationOptions()
+    validate_options(opt)
     model = build_model(cfg)
     data = collect(model, logs)
     warnings: list[str] = []
@@ -293,8 +299,14 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     dropped = int(bad.sum())
     lower, upper = env.lower, env.upper
     if dropped:
-        warnings.append(f"{dropped} sample(s) with a non-finite envelope dropped (the "
-                        "filter restarts after each, as in detect)")
+        for lg in data.logs:
+            k = int(bad[lg.start:lg.stop].sum())
+            if k == lg.samples:
+                raise LogError(f"{lg.path}: no usable samples (every envelope is non-finite:"
+                               " absurd positions or velocities?)")
+            if k:
+                warnings.append(f"{lg.path}: {k} sample(s) with a non-finite envelope "
+                                "dropped (the filter restarts after each, as in detect)")
         data = data.drop(bad)
         lower, upper = lower[~bad], upper[~bad]
         if data.size == 0:
@@ -318,17 +330,19 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
         if np.array_equal(prev, excl):
             break
     for sp in spans:
-        where = (f"{sp.log}: {sp.t_start:.3f}-{sp.t_end:.3f} s on {', '.join(sp.joints)} "
-                 f"({sp.score:.0f} sigma beyond the model")
-        if not sp.declared_exceeded:
-            warnings.append(f"{where}, inside the declared envelope): suspect, kept; if "
-                            "this was a contact, cut it from the log")
-        elif opt.outliers == "exclude":
-            warnings.append(f"{where}, outside the declared envelope): outlier, excluded "
-                            "(a collision or contact? the calibrated detector flags it)")
+        where = (f"{sp.log}: outlier {sp.t_start:.3f}-{sp.t_end:.3f} s on "
+                 f"{', '.join(sp.joints)} ({sp.score:.0f} sigma beyond the model, "
+                 + ("outside" if sp.declared_exceeded else "inside") + " the declared envelope)")
+        if opt.outliers == "exclude":
+            warnings.append(f"{where}: excluded (a collision or contact? the calibrated "
+                            "detector flags it; if it was free motion, calibrate with "
+                            "--outliers keep)")
         else:
-            warnings.append(f"{where}, outside the declared envelope): outlier, kept "
-                            "(--outliers keep): [d] widened to contain it")
+            warnings.append(f"{where}: kept (--outliers keep): [d] widened to contain it "
+                            "(left out of level 2)")
+    # level 2 never fits flagged rows (rows the declared box cannot explain would make it
+    # infeasible); --outliers keep applies to level 1
+    fit2 = use & ~excl
     fit_rows = use & ~excl if opt.outliers == "exclude" else use
     if not fit_rows.any():
         raise CalibrationError("calibrate: every sample was flagged as an outlier")
@@ -344,7 +358,9 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
                                                    strict=True)])
         dec = filter_bounds(data, np.broadcast_to(lo, data.tau.shape).copy(),
                             np.broadcast_to(hi, data.tau.shape).copy())
-        l2 = level2(fm, fit_rows, theta, c, opt.margin, opt.noise, dec, cfg.joints)
+        if not fit2.any():
+            raise CalibrationError("calibrate: every sample was flagged as an outlier")
+        l2 = level2(fm, fit2, theta, c, opt.margin, opt.noise, dec, cfg.joints)
         warnings.extend(l2.warnings)
         new_cfg, quantities = _apply_level2(cfg, model, fm, l2)
     elif opt.level == 2:

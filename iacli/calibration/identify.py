@@ -91,9 +91,8 @@ class OutlierSpan:
     """Samples whose filtered residual is ``score`` robust sigmas beyond the model's
     slack: ``log``, ``t_start``/``t_end`` (s, the log's clock), ``samples``, ``joints``.
     ``declared_exceeded``: the filtered signal also leaves the *declared* filtered
-    envelope there (no robot of the declared box explains it: an outlier, excluded);
-    else a *suspect*: unusual but consistent with the declared model, kept and reported.
-    """
+    envelope there (the declared config's detector would alarm too); else the span is
+    inside it (a contact smaller than the declared box, or unusual free motion)."""
 
     log: str
     t_start: float
@@ -144,14 +143,14 @@ def find_outliers(fm: FilteredModel, data: CalibrationData, theta: FloatArray, c
                   use: BoolArray, threshold: float, merge_gap: float, joints: tuple[str, ...],
                   outside: BoolArray, clean: BoolArray | None = None
                   ) -> tuple[BoolArray, list[OutlierSpan], FloatArray]:
-    """Outliers and suspects (:class:`OutlierSpan`) of the fit ``theta``, ``c``.
+    """Outliers (:class:`OutlierSpan`) of the fit ``theta``, ``c``.
 
     A row is flagged when its filtered residual is more than ``threshold`` robust sigmas
     beyond the model's slack on some joint; the sigma (n,) is estimated on the ``clean``
     rows (default ``use``) and scaled per row by the filter's noise gain (larger just after
-    a restart). Flagged rows where the signal also leaves the declared filtered envelope
-    (``outside`` (T, n)) are outliers: returned in the exclusion mask, dilated by the
-    filter's settling time and ``merge_gap``. The others are suspects, reported only.
+    a restart). Flagged rows are returned in the exclusion mask, dilated by the filter's
+    settling time and ``merge_gap``; each span says whether the signal there also leaves
+    the declared filtered envelope (``outside`` (T, n)).
     """
     r = fm.y - fm.predict(theta) - c[None, :]
     slack = np.maximum(np.abs(fm.e_lo), np.abs(fm.e_hi))
@@ -164,8 +163,8 @@ def find_outliers(fm: FilteredModel, data: CalibrationData, theta: FloatArray, c
     score = (np.abs(r - med) - slack) / (sigma[None, :] * gain)
     score[~use] = 0.0
     hot = score > threshold
-    strong = (hot & outside).any(axis=1)
-    weak = hot.any(axis=1) & ~strong
+    flag = hot.any(axis=1)
+    beyond = (hot & outside).any(axis=1)
     excl = np.zeros(use.shape, dtype=bool)
     spans: list[OutlierSpan] = []
     for lg in data.logs:
@@ -173,25 +172,23 @@ def find_outliers(fm: FilteredModel, data: CalibrationData, theta: FloatArray, c
         pre = math.ceil(merge_gap * lg.fs)
         post = settle_samples(lg.h) + pre
         m = lg.stop - lg.start
-        for flag, is_out in ((strong, True), (weak, False)):
-            hit = np.flatnonzero(flag[sl])
-            if hit.size == 0:
-                continue
-            ev = np.zeros(m + 1)
-            np.add.at(ev, np.clip(hit - pre, 0, m), 1.0)
-            np.add.at(ev, np.clip(hit + post + 1, 0, m), -1.0)
-            mask = np.cumsum(ev)[:m] > 0
-            if is_out:
-                excl[sl] = mask
-            edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
-            for a, b in zip(edges[0::2], edges[1::2], strict=True):
-                inside = hit[(hit >= a) & (hit < b)]
-                sc = score[lg.start + inside]
-                js = tuple(joints[k] for k in range(len(joints))
-                           if (sc[:, k] > threshold).any())
-                spans.append(OutlierSpan(lg.path, float(data.t[lg.start + inside[0]]),
-                                         float(data.t[lg.start + inside[-1]]),
-                                         int(inside.size), js, float(sc.max()), is_out))
+        hit = np.flatnonzero(flag[sl])
+        if hit.size == 0:
+            continue
+        ev = np.zeros(m + 1)
+        np.add.at(ev, np.clip(hit - pre, 0, m), 1.0)
+        np.add.at(ev, np.clip(hit + post + 1, 0, m), -1.0)
+        mask = np.cumsum(ev)[:m] > 0
+        excl[sl] = mask
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+        for a, b in zip(edges[0::2], edges[1::2], strict=True):
+            inside = hit[(hit >= a) & (hit < b)]
+            rows = lg.start + inside
+            sc = score[rows]
+            js = tuple(joints[k] for k in range(len(joints)) if (sc[:, k] > threshold).any())
+            spans.append(OutlierSpan(lg.path, float(data.t[rows[0]]), float(data.t[rows[-1]]),
+                                     int(inside.size), js, float(sc.max()),
+                                     bool(beyond[rows].any())))
     return excl, spans, sigma
 
 

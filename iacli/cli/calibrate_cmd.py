@@ -101,6 +101,7 @@ def calibrate(
 
     from iacli.calibration import CalibrationOptions
     from iacli.calibration import calibrate as run_calibration
+    from iacli.calibration.calibrate import validate_options
     from iacli.calibration.evaluate import compare
     from iacli.config import load_config
     from iacli.errors import ConfigError
@@ -126,20 +127,26 @@ def calibrate(
         raise ConfigError(f"{out}: --out must end in .yaml or .yml")
     if out.resolve() == config.resolve():
         raise ConfigError(f"{out}: --out would overwrite the declared config")
+    rep_dir = report if report is not None else out.with_name(out.stem + "_report")
+    if rep_dir.resolve() == out.resolve():
+        raise ConfigError(f"{rep_dir}: --report must differ from --out")
     for p in [*logs, *held]:
-        if out.resolve() == p.resolve():
-            raise ConfigError(f"{out}: --out would overwrite the log {p}")
+        rp = p.resolve()
+        for what, target in (("--out", out), ("--report", rep_dir)):
+            t = target.resolve()
+            if t == rp or (rp.is_dir() and t.is_relative_to(rp)):
+                raise ConfigError(f"{target}: {what} would overwrite the log {p}")
     if not out.parent.exists():
         raise ConfigError(f"{out}: directory {out.parent} does not exist")
-    rep_dir = report if report is not None else out.with_name(out.stem + "_report")
+    opts = CalibrationOptions(level=level, margin=m, friction=friction,
+                              method=method.value, outliers=outliers,
+                              outlier_threshold=outlier_sigma, noise=noise)
+    validate_options(opts)
     try:                                 # fail before the work, not after it
         rep_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"{rep_dir}: cannot create the report directory "
                           f"({exc.strerror or exc})") from None
-    opts = CalibrationOptions(level=level, margin=m, friction=friction,
-                              method=method.value, outliers=outliers,
-                              outlier_threshold=outlier_sigma, noise=noise)
     res = run_calibration(cfg, list(logs), opts)
     for w in res.warnings:
         typer.echo(f"iacli: warning: {w}", err=True)

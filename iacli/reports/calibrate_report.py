@@ -55,8 +55,7 @@ def _disp(lo: float, hi: float) -> str:
 def calibrated_yaml(res: CalibrationResult, out: Path, logs: list[Path]) -> str:
     """The calibrated config as YAML, with a header and per-key comments."""
     o = res.options
-    n_out = sum(s.declared_exceeded for s in res.outliers)
-    n_sus = len(res.outliers) - n_out
+    n_out = len(res.outliers)
     level = ("level 2 (set membership, noise bound: "
              f"{'declared disturbance + coulomb_extra' if o.noise == 'declared' else 'fit'})"
              " then level 1 (disturbance" if o.level == 2 else "level 1 (disturbance")
@@ -69,8 +68,7 @@ def calibrated_yaml(res: CalibrationResult, out: Path, logs: list[Path]) -> str:
         "logs (free motion):",
         *[f"  {p}  sha256 {sha256_path(p)}" for p in logs],
         f"samples used: {res.used - res.excluded}; outlier samples excluded: {res.excluded}"
-        + (f" in {n_out} span(s) (see report)" if n_out else "")
-        + (f"; suspect spans kept: {n_sus}" if n_sus else ""),
+        + (f" in {n_out} span(s) (see report)" if n_out else ""),
         "The disturbance bounds what the detector sees through detection.filter: keep the",
         "filter (and the acceleration source) when using this file, or calibrate again.",
     ]
@@ -281,17 +279,18 @@ def markdown(data: dict[str, Any], figures: list[str]) -> str:
     for w in data["warnings"]:
         lines.append(f"- warning: {w}")
     if data["outliers"]:
-        lines += ["", "## Outliers and suspects", "",
-                  "Outliers leave the declared envelope (no robot of the declared box explains "
-                  "them): " + ("excluded from the fit" if o["outliers"] == "exclude" else
-                               "kept (`--outliers keep`)") + ". Suspects are unusual but "
-                  "inside the declared envelope: kept.", "",
-                  "| kind | log | start [s] | end [s] | samples | joints | sigma |",
+        lines += ["", "## Outliers", "",
+                  "Spans far beyond the fitted model: " + (
+                      "excluded from the fit" if o["outliers"] == "exclude" else
+                      "kept in level 1 (`--outliers keep`), left out of level 2")
+                  + ". *Declared alarm*: the declared config's detector leaves its envelope "
+                  "there too.", "",
+                  "| log | start [s] | end [s] | samples | joints | sigma | declared alarm |",
                   "|---|---|---|---|---|---|---|"]
         for s in data["outliers"]:
-            kind = "outlier" if s["declared_exceeded"] else "suspect"
-            lines.append(f"| {kind} | `{s['log']}` | {s['t_start']:.3f} | {s['t_end']:.3f} | "
-                         f"{s['samples']} | {', '.join(s['joints'])} | {s['score']:.0f} |")
+            lines.append(f"| `{s['log']}` | {s['t_start']:.3f} | {s['t_end']:.3f} | "
+                         f"{s['samples']} | {', '.join(s['joints'])} | {s['score']:.0f} | "
+                         f"{'yes' if s['declared_exceeded'] else 'no'} |")
     lines += ["", f"## Envelope width per joint (filtered, mean, {u})", "",
               "| joint | declared | calibrated | ratio |" +
               (" hold-out declared | hold-out calibrated |" if data["envelope_width"]
@@ -328,9 +327,7 @@ def summary_table(data: dict[str, Any]) -> str:
              f"{100 * data['options']['margin']:g} %)",
              f"  samples used {data['samples']['used']} of {data['samples']['total']}, "
              f"outlier samples excluded {data['samples']['excluded_outliers']} in "
-             f"{sum(s['declared_exceeded'] for s in data['outliers'])} span(s)"
-             + (f", suspect spans kept {sum(not s['declared_exceeded'] for s in data['outliers'])}"
-                if any(not s["declared_exceeded"] for s in data["outliers"]) else ""),
+             f"{len(data['outliers'])} span(s)",
              f"  false alarms, calibration logs: {fa['calibration_logs']['before']} declared -> "
              f"{fa['calibration_logs']['after']} calibrated"]
     if fa["hold_out_logs"] is not None:

@@ -48,7 +48,7 @@ from iacli.calibration.regression import (
 from iacli.config import INERTIA_KEYS, Config, Interval, LinkUncertainty, Payload
 from iacli.dynamics.envelope import Method, torque_envelope
 from iacli.dynamics.interval import exact_down, exact_up
-from iacli.dynamics.model import BodyBox, RobotModel, build_model
+from iacli.dynamics.model import BodyBox, build_model
 from iacli.errors import LogError
 
 log = logging.getLogger(__name__)
@@ -163,7 +163,7 @@ def inertia_about_com(io: FloatArray, mass: tuple[float, float], com: FloatArray
     return out
 
 
-def _body_box(b: BodyBox, l2: Level2, fm: FilteredModel, bi: int
+def _body_box(b: BodyBox, l2: Level2, bi: int
               ) -> tuple[Interval, FloatArray, Interval | None, FloatArray | None]:
     """Calibrated mass, absolute COM (3, 2), inertia scale or entries (6, 2)."""
     k0 = 10 * bi
@@ -189,7 +189,7 @@ def _body_box(b: BodyBox, l2: Level2, fm: FilteredModel, bi: int
     return _ival(*mass), com, None, box
 
 
-def _apply_level2(cfg: Config, model: RobotModel, fm: FilteredModel, l2: Level2
+def _apply_level2(cfg: Config, fm: FilteredModel, l2: Level2
                   ) -> tuple[Config, list[Quantity]]:
     quantities: list[Quantity] = []
     links = {lu.link: lu for lu in cfg.links}
@@ -198,7 +198,7 @@ def _apply_level2(cfg: Config, model: RobotModel, fm: FilteredModel, l2: Level2
     new_payloads = dict(payloads)
     info = cfg.urdf_info
     for bi, b in enumerate(fm.bodies):
-        mass, com, scale, entries = _body_box(b, l2, fm, bi)
+        mass, com, scale, entries = _body_box(b, l2, bi)
         if b.name in links:
             lu = links[b.name]
             key = f"uncertainty.links.{b.name}"
@@ -362,7 +362,7 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
             raise CalibrationError("calibrate: every sample was flagged as an outlier")
         l2 = level2(fm, fit2, theta, c, opt.margin, opt.noise, dec, cfg.joints)
         warnings.extend(l2.warnings)
-        new_cfg, quantities = _apply_level2(cfg, model, fm, l2)
+        new_cfg, quantities = _apply_level2(cfg, fm, l2)
     elif opt.level == 2:
         warnings.append("level 2: the config declares no uncertain body parameter or "
                         "friction interval; only the disturbance is calibrated")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -286,8 +287,6 @@ def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray
         if declared is None:
             raise ValueError("noise='declared' needs the declared bounds")
         # residual in [declared] + [e]: fold the declared bounds into the slack
-        from dataclasses import replace as dc_replace
-
         fm = dc_replace(fm, e_lo=fm.e_lo + declared[0], e_hi=fm.e_hi + declared[1])
         rho = np.zeros(n)
         lb[p:p + n] = 0.0
@@ -394,13 +393,9 @@ def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: flo
     (half on each side)."""
     cfg = model.config
     n, t = cfg.n, data.size
-    zero = np.zeros((n, 2))
     jb = model.joint_box
-    inv = np.argsort(model.perm)
     # the envelope of everything but the calibrated terms
     base = model.with_terms(disturbance=False, viscous=not friction, coulomb=not friction)
-    from dataclasses import replace as dc_replace
-
     # keep the acceleration error (with_terms drops it) and coulomb_extra
     base = dc_replace(base, joint_box=dc_replace(
         base.joint_box, accel_error=jb.accel_error,
@@ -503,5 +498,4 @@ def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: flo
         if vis is not None and cou is not None:
             vis[j] = [max(0.0, z[2] - eps), z[3] + eps]
             cou[j] = [max(0.0, z[4] - eps), z[5] + eps]
-    del zero, inv
     return Level1(dist, needed, width, vis, cou, lp_count)

@@ -338,28 +338,24 @@ def draw_true_params(cfg: Config | RobotModel, mode: ParamsMode = "random", *,
                       terms(jb.coulomb_extra), tpa)
 
 
-def _check_inside(model: RobotModel, p: TrueParams) -> None:
-    """Raise :class:`SimulationError` unless ``p`` is a robot of the box."""
-    names = sorted(b.name for b in model.bodies)
-    if names != sorted(b.name for b in p.bodies):
-        raise SimulationError(f"true params: bodies {sorted(b.name for b in p.bodies)} do "
-                              f"not match the model's {names}")
+def outside_box(model: RobotModel, p: TrueParams) -> list[str]:
+    """Every value of ``p`` outside the model's box (one message each; [] if inside):
+    body masses, COMs and inertias, and the per-joint terms."""
+    out: list[str] = []
     for box in model.bodies:
         tb = p.body(box.name)
         where = f"true params: body {box.name}"
         if not box.mass.lo <= tb.mass <= box.mass.hi:
-            raise SimulationError(f"{where}: mass {tb.mass:g} kg outside {box.mass}")
+            out.append(f"{where}: mass {tb.mass:g} kg outside {box.mass}")
         for k in range(3):
             if not box.com[k, 0] <= tb.com[k] <= box.com[k, 1]:
-                raise SimulationError(f"{where}: com {'xyz'[k]} {tb.com[k]:g} m outside "
-                                      f"[{box.com[k, 0]:g}, {box.com[k, 1]:g}]")
+                out.append(f"{where}: com {'xyz'[k]} {tb.com[k]:g} m outside "
+                           f"[{box.com[k, 0]:g}, {box.com[k, 1]:g}]")
         ic = np.array(tb.inertia, dtype=np.float64)
         if box.ic_box is not None:
             bad = (ic < box.ic_box[:, 0]) | (ic > box.ic_box[:, 1])
-            if np.any(bad):
-                k = int(np.flatnonzero(bad)[0])
-                raise SimulationError(f"{where}: inertia {INERTIA_KEYS[k]} {ic[k]:g} outside "
-                                      f"the box")
+            out.extend(f"{where}: inertia {INERTIA_KEYS[k]} {ic[k]:g} outside the box"
+                       for k in np.flatnonzero(bad))
         else:
             sc = box.inertia_scale
             assert sc is not None
@@ -367,16 +363,36 @@ def _check_inside(model: RobotModel, p: TrueParams) -> None:
             s = ic[k] / box.ic_ref[k] if box.ic_ref[k] != 0 else 1.0
             if not (sc.lo * (1 - 1e-12) <= s <= sc.hi * (1 + 1e-12)
                     and np.allclose(ic, s * box.ic_ref, rtol=1e-9, atol=1e-15)):
-                raise SimulationError(f"{where}: inertia must be scale x the URDF inertia "
-                                      f"with scale in {sc}")
-        if not _ic_valid(ic):
-            raise SimulationError(f"{where}: inertia is not physically consistent")
+                out.append(f"{where}: inertia must be scale x the URDF inertia with scale "
+                           f"in {sc}")
     jb, perm = model.joint_box, model.perm
     checks: list[tuple[str, tuple[float, ...] | None, FloatArray | None]] = [
         ("rotor_inertia", p.rotor_inertia, jb.rotor), ("viscous", p.viscous, jb.viscous),
         ("coulomb", p.coulomb, jb.coulomb), ("coulomb_extra", p.coulomb_extra, jb.coulomb_extra),
         ("torque_per_amp", p.torque_per_amp, jb.torque_per_amp)]
     for key, vals, box_a in checks:
+        if box_a is None or vals is None:
+            continue
+        for k, v in enumerate(vals):
+            lo, hi = box_a[perm[k]]
+            if not lo <= v <= hi:
+                out.append(f"true params: {key}.{model.config.joints[k]} {v:g} "
+                           f"outside [{lo:g}, {hi:g}]")
+    return out
+
+
+def _check_inside(model: RobotModel, p: TrueParams) -> None:
+    """Raise :class:`SimulationError` unless ``p`` is a robot of the box."""
+    names = sorted(b.name for b in model.bodies)
+    if names != sorted(b.name for b in p.bodies):
+        raise SimulationError(f"true params: bodies {sorted(b.name for b in p.bodies)} do "
+                              f"not match the model's {names}")
+    jb = model.joint_box
+    for key, vals, box_a in (("rotor_inertia", p.rotor_inertia, jb.rotor),
+                             ("viscous", p.viscous, jb.viscous),
+                             ("coulomb", p.coulomb, jb.coulomb),
+                             ("coulomb_extra", p.coulomb_extra, jb.coulomb_extra),
+                             ("torque_per_amp", p.torque_per_amp, jb.torque_per_amp)):
         if box_a is None or vals is None:
             if box_a is not None:
                 raise SimulationError(f"true params: {key} missing")
@@ -385,11 +401,13 @@ def _check_inside(model: RobotModel, p: TrueParams) -> None:
             continue
         if len(vals) != model.n:
             raise SimulationError(f"true params: {key} needs {model.n} values")
-        for k, v in enumerate(vals):
-            lo, hi = box_a[perm[k]]
-            if not lo <= v <= hi:
-                raise SimulationError(f"true params: {key}.{model.config.joints[k]} {v:g} "
-                                      f"outside [{lo:g}, {hi:g}]")
+    miss = outside_box(model, p)
+    if miss:
+        raise SimulationError(miss[0])
+    for box in model.bodies:
+        if not _ic_valid(np.array(p.body(box.name).inertia, dtype=np.float64)):
+            raise SimulationError(f"true params: body {box.name}: inertia is not physically "
+                                  "consistent")
 
 
 def _pin_model_with(model: RobotModel, bodies: Sequence[BodyParams],

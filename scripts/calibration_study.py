@@ -34,14 +34,13 @@ import yaml
 
 from iacli import load_config
 from iacli.calibration import CalibrationOptions, calibrate
-from iacli.config import Config
 from iacli.config_write import dump_config
 from iacli.detection.detector import Detector, log_spec
 from iacli.dynamics.model import build_model
 from iacli.logs import open_log
 from iacli.logs.write import write_log
 from iacli.reports.calibrate_report import short_key
-from iacli.simulation import TrueParams, default_collisions, draw_true_params, simulate
+from iacli.simulation import default_collisions, draw_true_params, outside_box, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 UR5_REL = "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"
@@ -75,23 +74,6 @@ def ur5_config(tmp: Path) -> Path:
     return p
 
 
-def truth_misses(cfg: Config, tp: TrueParams) -> list[str]:
-    model = build_model(cfg)
-    bad = []
-    for b in model.uncertain_bodies:
-        t = tp.body(b.name)
-        if not b.mass.lo <= t.mass <= b.mass.hi:
-            bad.append(f"{b.name}.mass")
-        bad += [f"{b.name}.com.{'xyz'[a]}" for a in range(3)
-                if not b.com[a, 0] <= t.com[a] <= b.com[a, 1]]
-    for kind, vals in (("coulomb", tp.coulomb), ("viscous", tp.viscous),
-                       ("rotor_inertia", tp.rotor_inertia)):
-        bad += [f"{kind}.{j}" for k, j in enumerate(cfg.joints)
-                if not getattr(cfg.terms, kind)[k].lo <= vals[k]
-                <= getattr(cfg.terms, kind)[k].hi]
-    return bad
-
-
 def study(name: str, cfg_path: Path, tmp: Path, duration: float, seed: int) -> None:
     cfg = load_config(cfg_path)
     rm = build_model(cfg)
@@ -123,7 +105,7 @@ def study(name: str, cfg_path: Path, tmp: Path, duration: float, seed: int) -> N
         out = tmp / f"{name}_{label.replace(' ', '_').replace(',', '')}.yaml"
         out.write_text(dump_config(res.config, out))
         configs[label] = out
-        miss = truth_misses(res.config, tp)
+        miss = [m.split(": ", 1)[-1] for m in outside_box(build_model(res.config), tp)]
         ident = [short_key(q.key) for q in res.quantities
                  if q.identified and not q.key.startswith("disturbance")]
         notes[label] = (f"{time.perf_counter() - t1:.1f} s, "

@@ -34,6 +34,7 @@ from iacli.simulation import (
     _pin_model_with,
     default_collisions,
     draw_true_params,
+    outside_box,
     simulate,
 )
 
@@ -48,34 +49,8 @@ def _events(cfg_path: Path, log: Path) -> list[object]:
 
 
 def _truth_inside(res: object, tp: TrueParams, cfg_path: Path) -> list[str]:
-    """Keys of the calibrated config whose interval misses the true value."""
-    cal = res.config  # type: ignore[attr-defined]
-    model = build_model(cal)
-    bad = []
-    for b in model.uncertain_bodies:
-        t = tp.body(b.name)
-        if not b.mass.lo <= t.mass <= b.mass.hi:
-            bad.append(f"{b.name}.mass {t.mass} not in {b.mass}")
-        for a in range(3):
-            if not b.com[a, 0] <= t.com[a] <= b.com[a, 1]:
-                bad.append(f"{b.name}.com {t.com[a]} not in {b.com[a]}")
-        if b.inertia_scale is not None:
-            k = int(np.argmax(np.abs(b.ic_ref)))
-            s = t.inertia[k] / b.ic_ref[k]
-            if not b.inertia_scale.lo * (1 - 1e-12) <= s <= b.inertia_scale.hi * (1 + 1e-12):
-                bad.append(f"{b.name}.inertia scale {s} not in {b.inertia_scale}")
-        else:
-            assert b.ic_box is not None
-            for k in range(6):
-                if not b.ic_box[k, 0] <= t.inertia[k] <= b.ic_box[k, 1]:
-                    bad.append(f"{b.name}.inertia[{k}]")
-    for j, name in enumerate(cal.joints):
-        for kind, vals in (("coulomb", tp.coulomb), ("viscous", tp.viscous),
-                           ("rotor_inertia", tp.rotor_inertia)):
-            iv = getattr(cal.terms, kind)[j]
-            if not iv.lo <= vals[j] <= iv.hi:
-                bad.append(f"{kind}.{name} {vals[j]} not in {iv}")
-    return bad
+    """Values of the true robot outside the calibrated config's box."""
+    return outside_box(build_model(res.config), tp)  # type: ignore[attr-defined]
 
 
 # --------------------------------------------------------------------------- exact data

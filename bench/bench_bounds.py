@@ -6,7 +6,9 @@ Prints, for T samples: us/sample of ``exact`` (point qdd: configs/lwa4p_payload.
 interval qdd: configs/lwa4p_detect.yaml, whose acceleration error makes qdd an interval)
 and of ``ianea`` (both cases); in the same run, us/sample of a Python loop over
 ``pinocchio.rnea`` (nominal model), and the ratios to it; then the mean and max width
-ratio ianea / exact per joint. Times are the best of ``--repeat`` runs.
+ratio ianea / exact per joint. ``exact`` runs the compiled kernel (the default backend); the
+numpy backend (the reference implementation) is timed next to it. Times are the best of
+``--repeat`` runs.
 """
 
 from __future__ import annotations
@@ -64,23 +66,33 @@ def main() -> None:
     print(f"samples: {t}, joints: {n}, best of {args.repeat}")
     print(f"{'baseline: pinocchio.rnea, Python loop':<52}{base:8.2f} us/sample")
     cases = [
-        ("exact, point qdd (lwa4p_payload)", payload, "exact"),
-        ("ianea, point qdd (lwa4p_payload)", payload, "ianea"),
-        ("exact, interval qdd +-0.2 (lwa4p_detect)", detect, "exact"),
-        ("ianea, interval qdd +-0.2 (lwa4p_detect)", detect, "ianea"),
+        ("exact, point qdd (lwa4p_payload)", payload, "exact", "compiled"),
+        ("  same, numpy backend", payload, "exact", "numpy"),
+        ("ianea, point qdd (lwa4p_payload)", payload, "ianea", "compiled"),
+        ("exact, interval qdd +-0.2 (lwa4p_detect)", detect, "exact", "compiled"),
+        ("  same, numpy backend", detect, "exact", "numpy"),
+        ("ianea, interval qdd +-0.2 (lwa4p_detect)", detect, "ianea", "compiled"),
     ]
     envs = {}
-    for label, model, method in cases:
-        # warm-up on a small slice (imports, plan caches), then time the full run
-        torque_envelope(model, q[:64], qd[:64], qdd[:64], method=method)  # type: ignore[arg-type]
+    for label, model, method, backend in cases:
+        # warm-up on a small slice (imports, plan caches, loading or compiling the
+        # kernel), then time the full run
+        t0 = time.perf_counter()
+        torque_envelope(model, q[:64], qd[:64], qdd[:64], method=method,  # type: ignore[arg-type]
+                        backend=backend)
+        warm = time.perf_counter() - t0
+        if warm > 1.0:
+            print(f"  (first call {warm:.1f} s: numba compiled the kernel; cached on disk)")
         holder: dict[str, object] = {}
 
-        def run(model: object = model, method: str = method,
+        def run(model: object = model, method: str = method, backend: str = backend,
                 holder: dict[str, object] = holder) -> None:
-            holder["env"] = torque_envelope(model, q, qd, qdd, method=method)  # type: ignore[arg-type]
+            holder["env"] = torque_envelope(model, q, qd, qdd, method=method,  # type: ignore[arg-type]
+                                            backend=backend)
 
         dt = best_of(args.repeat, run) / t * 1e6
-        envs[label] = holder["env"]
+        if backend == "compiled":
+            envs[label] = holder["env"]
         print(f"{label:<52}{dt:8.2f} us/sample   {dt / base:6.2f} x rnea loop")
 
     print("\nwidth ratio ianea / exact per joint: mean (over samples), median, max; samples")

@@ -11,8 +11,10 @@ from pathlib import Path
 
 import mpmath as mp
 import numpy as np
+import pytest
 
 from iacli import load_config
+from iacli.dynamics import kernel
 from iacli.dynamics.exact import _com_max
 from iacli.dynamics.model import build_model
 
@@ -61,7 +63,9 @@ def _mp_max(y: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> mp.mpf:
     return best
 
 
-def test_com_max_sound_on_ill_conditioned_quadratics() -> None:
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_com_max_sound_on_ill_conditioned_quadratics(backend: str) -> None:
+    """Both implementations: numpy's ``exact._com_max`` and the compiled kernel's."""
     body0 = build_model(load_config(ROOT / "configs" / "lwa4p_detect.yaml")).uncertain_bodies[0]
     rng = np.random.default_rng(5)
     under = exact_ok = well = 0
@@ -81,7 +85,11 @@ def test_com_max_sound_on_ill_conditioned_quadratics() -> None:
         if two:
             xs[k] = lo[k]
         y = _y_from(q, -2 * q @ xs, float(rng.normal()) * abs(ev[0]))
-        up, dn = _com_max(body, y[:, None], True, True)
+        if backend == "numpy":
+            up, dn = _com_max(body, y[:, None], True, True)
+        else:
+            bt = kernel.body_table([body])
+            up, dn = [kernel._com_max(y, 1.0, bt, 0)], [kernel._com_max(y, -1.0, bt, 0)]
         scale = abs(y[0]) + np.abs(y[1:4]).sum() * 0.3 + np.abs(y[4:10]).sum() * 0.18
         for got, true in ((up[0], _mp_max(y, lo, hi)), (dn[0], _mp_max(-y, lo, hi))):
             err = float(mp.mpf(float(got)) - true) / scale
@@ -91,3 +99,35 @@ def test_com_max_sound_on_ill_conditioned_quadratics() -> None:
                 exact_ok += abs(err) < 1e-12
     assert under == 0
     assert exact_ok == well > 20
+
+
+def test_compiled_com_max_exact_on_random_boxes() -> None:
+    """The compiled per-coordinate screen + KKT against 60 digits on random quadratics
+    (definite, indefinite, singular as real regressor rows can be) and boxes with 0-3
+    uncertain axes: never below the maximum; exact to 1e-12 of the scale where ``Q`` is
+    well conditioned (a singular ``Q`` may meet an ill-conditioned KKT system, whose
+    sound centred-form fallback is not exact)."""
+    body0 = build_model(load_config(ROOT / "configs" / "lwa4p_detect.yaml")).uncertain_bodies[0]
+    rng = np.random.default_rng(9)
+    exact = 0
+    for case in range(300):
+        lo = rng.uniform(-0.2, 0.1, 3)
+        hi = lo + rng.uniform(0.0, 0.2, 3) * (rng.random(3) < 0.75)
+        body = replace(body0, com=np.stack([lo, hi], 1))
+        rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        ev = rng.normal(size=3) * 10 ** rng.uniform(-2, 2)
+        if case % 3 == 0:
+            ev[int(rng.integers(3))] = 0.0          # singular, as for a 1-axis motion
+        q = rot @ np.diag(ev) @ rot.T
+        q = 0.5 * (q + q.T)
+        y = _y_from(q, rng.normal(size=3) * 10 ** rng.uniform(-2, 1), float(rng.normal()))
+        bt = kernel.body_table([body])
+        scale = abs(y[0]) + np.abs(y[1:4]).sum() * 0.3 + np.abs(y[4:10]).sum() * 0.1
+        for sgn in (1.0, -1.0):
+            got = kernel._com_max(y, sgn, bt, 0)
+            err = float(mp.mpf(float(got)) - _mp_max(sgn * y, lo, hi)) / scale
+            assert err >= -1e-14, (case, sgn, err)
+            if np.abs(ev).min() > 1e-6 * np.abs(ev).max():
+                assert err <= 1e-12, (case, sgn, err)
+                exact += 1
+    assert exact > 300

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from iacli.config import Config
-from iacli.dynamics.exact import QDD_TOL, exact_bounds
+from iacli.dynamics.exact import BACKENDS, QDD_TOL, exact_bounds
 from iacli.dynamics.interval import IArray, down, idiv_pos, up
 from iacli.dynamics.model import RobotModel, build_model
 from iacli.errors import InputShapeError
@@ -74,6 +74,7 @@ def torque_envelope(
     *,
     qdd_tol: float | None = None,
     chunk: int = CHUNK,
+    backend: str = "compiled",
 ) -> Envelope:
     """Guaranteed torque (or current) envelope of a sampled motion.
 
@@ -98,6 +99,10 @@ def torque_envelope(
         acceleration vertices would be costly; 0 makes every bound exact.
     chunk:
         Samples per block of work (memory stays bounded).
+    backend:
+        ``exact`` only: ``"compiled"`` (default, the numba kernel of
+        :mod:`iacli.dynamics.kernel`) or ``"numpy"`` (the array implementation, the
+        readable reference; same bounds to rounding, several times slower).
     """
     model = cfg if isinstance(cfg, RobotModel) else build_model(cfg)
     n = model.n
@@ -116,6 +121,9 @@ def torque_envelope(
         lo_a = hi_a = _as_2d("qdd", qdd, n, t)
     if method not in METHODS:
         raise InputShapeError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    if backend not in BACKENDS:
+        raise InputShapeError(f"backend: expected one of {', '.join(BACKENDS)}, "
+                              f"got {backend!r}")
     perm = model.perm
     inv = np.argsort(perm)
     qm, qdm = q_a[:, inv], qd_a[:, inv]
@@ -130,7 +138,8 @@ def torque_envelope(
         e = min(t, s + chunk)
         if method == "exact":
             r = exact_bounds(model, qm[s:e].T, qdm[s:e].T, lo_m[s:e].T, hi_m[s:e].T,
-                             qdd_tol=QDD_TOL if qdd_tol is None else qdd_tol)
+                             qdd_tol=QDD_TOL if qdd_tol is None else qdd_tol,
+                             backend=backend)
             lower[s:e], upper[s:e], nominal[s:e] = r.lower.T, r.upper.T, r.nominal.T
         else:
             from iacli.dynamics.ianea import ianea_bounds

@@ -630,16 +630,36 @@ class ExactResult:
     width from the exact bound; the vertex codes then give the attained value)."""
 
 
+BACKENDS = ("compiled", "numpy")
+
+
 def exact_bounds(
     model: RobotModel, q: FloatArray, qd: FloatArray, qdd_lo: FloatArray, qdd_hi: FloatArray,
-    qdd_tol: float = QDD_TOL,
+    qdd_tol: float = QDD_TOL, backend: str = "compiled",
 ) -> ExactResult:
     """Exact envelope; arrays (n, T) in model order (q rad/m, qd rad/s, qdd rad/s^2).
 
     With an interval qdd, a bound is exact, or (where the vertex search would be costly)
     an upper bound proven to exceed the exact one by at most ``qdd_tol`` times the
     envelope width; ``qdd_tol=0`` always enumerates (see :func:`_interval_qdd`).
+
+    ``backend``: ``"compiled"`` runs the algorithm per sample in compiled loops
+    (:mod:`iacli.dynamics.kernel`, numba); ``"numpy"`` on whole arrays of samples. Both
+    perform the same operations and agree to rounding (tests/test_kernel.py); the numpy
+    one is the readable reference.
     """
+    if backend == "compiled":
+        from iacli.dynamics import kernel
+
+        qr = 0.5 * (qdd_hi - qdd_lo)
+        joints = [j for j in range(model.n) if np.any(qr[j] > 0)]
+        lo, hi, nom, v_up, v_lo, exact = kernel.run(
+            model, q, qd, 0.5 * (qdd_lo + qdd_hi), qr,
+            np.maximum(np.abs(qdd_lo), np.abs(qdd_hi)), joints, qdd_tol,
+            gamma(error_budget_k(model.n)))
+        return ExactResult(lo, hi, nom, v_up, v_lo, joints, exact)
+    if backend != "numpy":
+        raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
     chain = model.chain
     n = model.n
     t = q.shape[1]

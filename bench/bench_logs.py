@@ -5,8 +5,8 @@
 :func:`iacli.logs.write.write_log` (skipped when the file exists in ``--dir``), then reads
 each in a fresh Python process with ``chunks(65536)`` and prints samples/s and the peak
 RSS growth during reading (``VmHWM`` after reading minus ``VmRSS`` before opening, with
-the readers' libraries already imported, so imports and the interpreter are not counted;
-Linux only).
+the readers' libraries already imported and numba's compiled record scanner loaded, so
+imports, numba's one-time ~55 MB and the interpreter are not counted; Linux only).
 """
 
 from __future__ import annotations
@@ -32,6 +32,8 @@ import json, sys, time
 import pandas, rosbags.rosbag1, rosbags.rosbag2, mcap.reader, mcap_ros2.decoder, zstandard
 import iacli.logs.bagio, iacli.logs.csvlog, iacli.logs.mcaplog, iacli.logs.rosbag
 from iacli.logs import LogSpec, open_log
+from iacli.logs.mcapscan import scan_messages
+scan_messages(b"")  # numba's one-time load (~55 MB, shared with the exact engine)
 
 def status_kb(key):
     with open("/proc/self/status") as fh:

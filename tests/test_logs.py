@@ -194,6 +194,44 @@ def test_codecs_match_rosbags(fmt: str) -> None:
 
 
 
+@pytest.mark.parametrize("fmt", ["cdr", "ros1"])
+def test_batch_add_raws_equals_add_raw(fmt: str) -> None:
+    """Blocks of messages (``add_raws``, as readers feed whole MCAP chunks) decode exactly
+    as one message at a time: equal-length messages whose names or array counts differ
+    (the vectorised layout check must split there), length changes, garbage messages."""
+    rng = np.random.default_rng(7)
+    msgs = []
+    # equal lengths: 0-1 (names), 2-3 (position count), 3-4 (velocity and effort counts)
+    layouts = [(["a0", "a1"], 2, 2, 2), (["b0", "b1"], 2, 2, 2), (["a0", "a1"], 2, 0, 2),
+               (["a0", "a1"], 0, 2, 2), (["a0", "a1"], 0, 3, 1), (["a0", "a1", "a2"], 3, 3, 3)]
+    order = [0, 1, 2, 3, 4, 3, 5, 0, 2]
+    for seg in range(40):
+        names, npos, nvel, neff = layouts[order[seg % len(order)]]
+        for _ in range(int(rng.integers(1, 150))):
+            if rng.random() < 0.01:
+                msgs.append(bytes(rng.integers(0, 256, int(rng.integers(0, 40)), np.uint8)))
+                continue
+            msgs.append(codec.encode_joint_state(
+                fmt, int(rng.integers(0, 2**40)), names, rng.normal(size=npos),
+                rng.normal(size=nvel), rng.normal(size=neff), seq=len(msgs)))
+    one = codec.Batch(fmt)
+    for i, raw in enumerate(msgs):
+        one.add_raw(raw, 10 * i, i)
+    many = codec.Batch(fmt)
+    i = 0
+    while i < len(msgs):
+        j = min(len(msgs), i + int(rng.integers(1, 400)))
+        many.add_raws(msgs[i:j], [10 * k for k in range(i, j)], i)
+        i = j
+    assert len(one) == len(many) and one.bad == many.bad and one.bad
+    ra, rb = list(one.runs()), list(many.runs())
+    assert len(ra) == len(rb) > len(layouts)
+    for x, y in zip(ra, rb, strict=True):
+        assert x.names == y.names
+        for f in ("stamp_ns", "log_ns", "msg_no", "position", "velocity", "effort"):
+            assert np.array_equal(getattr(x, f), getattr(y, f)), f
+
+
 @pytest.mark.parametrize("layout", msgdefs.ROS2_LAYOUT_ORDER)
 def test_batched_controller_codec_matches_rosbags(layout: str) -> None:
     """Batched CDR controller-state decoding (Batch + controller_parser, as the readers use
@@ -937,3 +975,62 @@ def test_rosbag2_mcap_fast_messages_match_rosbags(tmp_path: Path, case: str) -> 
                 assert fast is not None and fast, (path, topics)
             if case in ("overlap", "message-zstd") and (path == d or case == "overlap"):
                 assert fast is None, (path, topics)
+
+
+def test_mcap_record_scan() -> None:
+    """The compiled walk over a chunk's records: message records found with channel, log
+    time and data span; other records skipped; a cut or a too-short message record
+    reported with its offset, after the records before it."""
+    import struct
+
+    from iacli.logs.mcapscan import BAD_LENGTH, OK, TRUNCATED, scan_messages
+
+    def msg(cid: int, t: int, data: bytes) -> bytes:
+        content = struct.pack("<HIQQ", cid, 7, t, t + 1) + data
+        return struct.pack("<BQ", 0x05, len(content)) + content
+
+    other = struct.pack("<BQ", 0x03, 5) + b"12345"
+    body = msg(3, 2**62 + 5, b"abc") + other + msg(65535, 9, b"") + msg(1, 10, b"x" * 300)
+    start, end, cid, t, status, _ = scan_messages(body)
+    assert status == OK
+    assert cid.tolist() == [3, 65535, 1] and t.tolist() == [2**62 + 5, 9, 10]
+    assert [body[a:b] for a, b in zip(start, end, strict=True)] == [b"abc", b"", b"x" * 300]
+    cut = body[:-10]
+    start, end, cid, t, status, at = scan_messages(cut)
+    assert status == TRUNCATED and cid.tolist() == [3, 65535] and at == len(body) - 331
+    assert scan_messages(body + b"\x05\x00")[4] == TRUNCATED
+    short = struct.pack("<BQ", 0x05, 10) + b"0123456789"
+    start, end, cid, t, status, at = scan_messages(other + short)
+    assert status == BAD_LENGTH and at == len(other) and cid.size == 0
+    assert scan_messages(b"")[4] == OK
+
+
+def test_message_runs_groups_and_keeps_messages_before_an_error() -> None:
+    """Sources without ``runs()``: consecutive messages of one connection grouped (at
+    most bagio.RUN), connection changes split runs, and the messages read before a read
+    error are delivered before the error."""
+    from iacli.logs.bagio import RUN, Conn, message_runs
+
+    a, b = Conn("/a", "x", "cdr"), Conn("/b", "x", "cdr")
+
+    class Src:
+        def __init__(self) -> None:
+            self.conns, self.truncated, self.lost = [a, b], False, None
+
+        def messages(self, conns: Any) -> Any:
+            for k in range(RUN + 3):
+                yield a, k, b"%d" % k
+            yield b, 1000, b"b"
+            yield a, 1001, b"a"
+            raise OSError("cut")
+
+        def close(self) -> None:
+            pass
+
+    it = message_runs(Src(), [a, b])   # type: ignore[arg-type]
+    got = [next(it) for _ in range(4)]
+    assert [(c.topic, len(r)) for c, _t, r in got] == [("/a", RUN), ("/a", 3), ("/b", 1),
+                                                     ("/a", 1)]
+    assert got[1][1] == [RUN, RUN + 1, RUN + 2] and got[3][2] == [b"a"]
+    with pytest.raises(OSError, match="cut"):
+        next(it)

@@ -38,6 +38,7 @@ from iacli.logs.stream import (
 log = logging.getLogger(__name__)
 
 BATCH = 4096  # JointState messages decoded per numpy batch
+RUN = 256  # messages grouped by message_runs for sources without runs()
 PEEK = 20000  # JointState messages read at most at open to find every configured joint
 UNIT_NOTE_TOPIC = "/iacli/unit_note"
 
@@ -82,6 +83,36 @@ class Source(Protocol):
     def close(self) -> None:
         """Release the file."""
         ...
+
+
+def message_runs(src: Source, conns: Sequence[Conn]
+                 ) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
+    """``src.messages(conns)`` as runs of consecutive messages of one connection: (conn,
+    log times ns, raw messages). A source may implement ``runs(conns)`` to yield long
+    runs (whole MCAP chunks) that are decoded as blocks; otherwise each message is a run.
+    Read errors are raised between runs, as between messages."""
+    runs = getattr(src, "runs", None)
+    if runs is not None:
+        yield from runs(conns)
+        return
+    # group up to RUN messages; what was read before an error is yielded before it
+    cur: Conn | None = None
+    times: list[int] = []
+    raws: list[bytes] = []
+    try:
+        for conn, t, raw in src.messages(conns):
+            if conn is not cur or len(raws) >= RUN:
+                if cur is not None and raws:
+                    yield cur, times, raws
+                cur, times, raws = conn, [], []
+            times.append(t)
+            raws.append(raw)
+    except BaseException:
+        if cur is not None and raws:
+            yield cur, times, raws
+        raise
+    if cur is not None and raws:
+        yield cur, times, raws
 
 
 def _get(obj: Any, name: str, default: Any = None) -> Any:
@@ -377,10 +408,10 @@ class BagReader:
             batch: codec.Batch | None = None
             fast_conn: Conn | None = None  # last connection whose messages take add_raw
             no = 0
-            it = src.messages(conns) if conns else iter(())
+            it = message_runs(src, conns) if conns else iter(())
             while True:
                 try:
-                    item = next(it)
+                    conn, times, raws = next(it)
                 except StopIteration:
                     break
                 except Exception as exc:
@@ -388,24 +419,34 @@ class BagReader:
                         self.report.warnings.append(f"{self.ctrl_topic}: read error "
                                                     f"({one_line(exc)}); desired values end")
                     break
-                conn, log_ns, raw = item
-                try:
-                    if batch is not None and conn is fast_conn:  # the common case
-                        batch.add_raw(raw, log_ns, no)
-                    else:
-                        parser = self._ctrl_parser(conn, raw)
-                        if batch is None:
-                            batch = codec.Batch(conn.encoding, parser)
-                        fast_conn = None
-                        if parser is not None and parser is batch.parse:
-                            fast_conn = conn
+                k = 0
+                if batch is not None and conn is fast_conn:  # the common case
+                    for at in range(0, len(raws), BATCH):  # drained every BATCH messages
+                        part = raws[at:at + BATCH]
+                        batch.add_raws(part, times[at:at + BATCH], no + at)
+                        if len(batch) >= BATCH:
+                            yield from self._ctrl_runs(batch)
+                    k = len(raws)
+                for log_ns, raw in zip(times[k:], raws[k:], strict=True):
+                    try:
+                        if batch is not None and conn is fast_conn:
                             batch.add_raw(raw, log_ns, no)
                         else:
-                            stamp, names, p, v, a = self._ctrl_decode(conn, raw)
-                            batch.add_decoded(stamp, log_ns, no, names, p, v, a)
-                except Exception:
-                    self.report.skip("undecodable controller state", 1, (float("nan"), no))
-                no += 1
+                            parser = self._ctrl_parser(conn, raw)
+                            if batch is None:
+                                batch = codec.Batch(conn.encoding, parser)
+                            fast_conn = None
+                            if parser is not None and parser is batch.parse:
+                                fast_conn = conn
+                                batch.add_raw(raw, log_ns, no)
+                            else:
+                                stamp, names, p, v, a = self._ctrl_decode(conn, raw)
+                                batch.add_decoded(stamp, log_ns, no, names, p, v, a)
+                    except Exception:
+                        self.report.skip("undecodable controller state", 1,
+                                         (float("nan"), no))
+                    no += 1
+                no += k
                 if batch is not None and len(batch) >= BATCH:
                     yield from self._ctrl_runs(batch)
             if batch is not None:
@@ -477,10 +518,10 @@ class BagReader:
                 for chunk in hyg.finish():
                     yield desired.fill(chunk) if desired is not None else chunk
 
-        it = src.messages(conns)
+        it = message_runs(src, conns)
         while True:
             try:
-                item = next(it)
+                conn, times, raws = next(it)
             except StopIteration:
                 break
             except Exception as exc:
@@ -491,27 +532,32 @@ class BagReader:
                 self.report.warnings.append(f"read error after {no} messages: "
                                             f"{one_line(exc)}")
                 break
-            conn, log_ns, raw = item
             key = id(conn)
             if key not in fast:
                 lib[key] = library_decoder(conn)
                 if _ckey(conn) not in self._fast:
                     try:
-                        self._js_check(conn, raw)
+                        self._js_check(conn, raws[0])
                     except Exception:
                         self._fast[_ckey(conn)] = False
                 fast[key] = self._fast[_ckey(conn)] and conn.encoding == fmt
             if fast[key]:
-                batch.add_raw(raw, log_ns, no)
+                for at in range(0, len(raws), BATCH):   # drained every BATCH messages
+                    part = raws[at:at + BATCH]
+                    batch.add_raws(part, times[at:at + BATCH], no)
+                    no += len(part)
+                    if len(batch) >= BATCH:
+                        yield from drain(False)
             else:
-                try:
-                    stamp, names, p, v, e = joint_state_fields(lib[key](raw))
-                except Exception:
-                    undecodable += 1
-                    self.report.skip("undecodable JointState", 1, (float("nan"), no))
-                else:
-                    batch.add_decoded(stamp, log_ns, no, names, p, v, e)
-            no += 1
+                for log_ns, raw in zip(times, raws, strict=True):
+                    try:
+                        stamp, names, p, v, e = joint_state_fields(lib[key](raw))
+                    except Exception:
+                        undecodable += 1
+                        self.report.skip("undecodable JointState", 1, (float("nan"), no))
+                    else:
+                        batch.add_decoded(stamp, log_ns, no, names, p, v, e)
+                    no += 1
             if len(batch) >= BATCH:
                 yield from drain(False)
         self._js_read = no

@@ -263,6 +263,45 @@ class Batch:
         self._no.append(msg_no)
         self._n += 1
 
+    def add_raws(self, raws: list[bytes], log_ns: list[int], msg_no: int) -> None:
+        """Add serialised messages numbered ``msg_no``, ``msg_no + 1``, ...: what
+        :meth:`add_raw` does for each, with the layout check of a block of equal-length
+        messages done by one numpy comparison."""
+        n = len(raws)
+        if n < 16:      # too few for numpy to pay (sources without long runs: 1 each)
+            for k in range(n):
+                self.add_raw(raws[k], log_ns[k], msg_no + k)
+            return
+        i = 0
+        lens = np.fromiter(map(len, raws), np.int64, n)
+        while i < n:
+            raw = raws[i]
+            if not self._matches(raw):
+                self.add_raw(raw, log_ns[i], msg_no + i)
+                i += 1
+                continue
+            # the following messages of the same length: check the layout all at once
+            size = len(raw)
+            other = np.flatnonzero(lens[i:] != size)
+            j = i + int(other[0]) if other.size else n
+            if j - i > 8:
+                rows = np.frombuffer(b"".join(raws[i:j]), np.uint8).reshape(j - i, size)
+                ok = np.all(rows[:, self._p_off:self._p_end]
+                            == np.frombuffer(self._prefix, np.uint8), axis=1)
+                for off, word in self._layout.checks[1:] if self._layout else ():
+                    ok &= np.all(rows[:, off:off + 4] == np.frombuffer(word, np.uint8), axis=1)
+                bad = np.flatnonzero(~ok)
+                j = i + int(bad[0]) if bad.size else j
+            else:
+                j = i + 1
+                while j < n and len(raws[j]) == size and self._matches(raws[j]):
+                    j += 1
+            self._raw.extend(raws[i:j])
+            self._log.extend(log_ns[i:j])
+            self._no.extend(range(msg_no + i, msg_no + j))
+            self._n += j - i
+            i = j
+
     def add_decoded(self, stamp_ns: int, log_ns: int, msg_no: int, names: tuple[str, ...],
                     a: FloatArray, b: FloatArray, c: FloatArray) -> None:
         """Add one message decoded by a library (arrays or lists)."""

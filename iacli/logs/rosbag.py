@@ -32,9 +32,12 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import numpy as np
+from numpy.typing import NDArray
+
 from iacli.errors import LogError
 from iacli.logs import msgdefs
-from iacli.logs.bagio import BagReader, Conn, Source, SourceError
+from iacli.logs.bagio import BagReader, Conn, Source, SourceError, message_runs
 from iacli.logs.base import LogReport, LogSpec
 from iacli.logs.stream import one_line
 
@@ -93,6 +96,28 @@ class RosbagsSource:
                 for c, t, raw in _mcap_messages(storage, cmap):
                     yield by[id(c)], t, raw
 
+    def runs(self, conns: Sequence[Conn]) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
+        """:meth:`messages` as runs of consecutive messages of one connection: whole MCAP
+        chunks on the fast path (see :func:`iacli.logs.bagio.message_runs`)."""
+        if not conns:
+            return
+        for r in self.readers:
+            mine = [c.handle[1] for c in conns if c.handle[0] is r]
+            if not mine:
+                continue
+            by = self._by_handle
+            fast = None if self.ros1 else _mcap_storages(r, mine)
+            if fast is None:
+                for c, t, raw in r.messages(connections=mine):
+                    yield by[id(c)], [t], [raw]
+                continue
+            for storage, cmap in fast:
+                for cs, ts, raws, cids in _mcap_chunks(storage, cmap):
+                    cut = [0, *(np.flatnonzero(np.diff(cids)) + 1).tolist(), len(cs)]
+                    for a, b in itertools.pairwise(cut):
+                        if b > a:
+                            yield by[id(cs[a])], ts[a:b], raws[a:b]
+
     def close(self) -> None:
         for r in self.readers:
             with contextlib.suppress(Exception):
@@ -148,8 +173,6 @@ def _mcap_plain(storage: Any) -> bool:
     return True
 
 
-_MCAP_REC = struct.Struct("<BQ")
-_MCAP_MSG = struct.Struct("<HIQQ")
 
 
 def _mcap_messages(storage: Any, cmap: dict[int, Any]) -> Iterator[tuple[Any, int, bytes]]:
@@ -157,14 +180,25 @@ def _mcap_messages(storage: Any, cmap: dict[int, Any]) -> Iterator[tuple[Any, in
     decompressed and CRC-checked the same way; messages outside a chunk's time range
     dropped; each chunk stably sorted by log time), with a flat record loop instead of
     one BytesIO and one generator step per record: ~1 us instead of ~6 us a message."""
+    for conns, times, raws, _cids in _mcap_chunks(storage, cmap):
+        yield from zip(conns, times, raws, strict=True)
+
+
+def _mcap_chunks(storage: Any, cmap: dict[int, Any]
+                 ) -> Iterator[tuple[list[Any], list[int], list[bytes], NDArray[np.int64]]]:
+    """The messages of :func:`_mcap_messages` one MCAP chunk at a time, as parallel lists
+    (connection, log time, raw message) and the channel ids (array). The records are
+    walked by :func:`iacli.logs.mcapscan.scan_messages`. A damaged chunk raises before
+    any of its messages is yielded, as with the message-by-message order."""
     from rosbags.rosbag2.errors import ReaderError
     from rosbags.rosbag2.storage_mcap import decompress
+
+    from iacli.logs.mcapscan import BAD_LENGTH, TRUNCATED, scan_messages
 
     bio = storage.bio
     chunks = sorted((c for c in storage.chunks
                      if any(c.channel_count.get(cid, 0) for cid in cmap)),
                     key=lambda c: (c.message_start_time, c.chunk_start_offset))
-    rec, msg = _MCAP_REC.unpack_from, _MCAP_MSG.unpack_from
     for chunk in chunks:
         bio.seek(chunk.chunk_start_offset + 9 + 24)
         crc = _U32.unpack(_read_exact(bio, 4, ReaderError))[0]
@@ -172,30 +206,27 @@ def _mcap_messages(storage: Any, cmap: dict[int, Any]) -> Iterator[tuple[Any, in
         data = _read_exact(bio, chunk.compressed_size, ReaderError)
         body = decompress(data, chunk.compression, chunk.uncompressed_size, crc)
         lo, hi = chunk.message_start_time, chunk.message_end_time
-        out: list[tuple[Any, int, bytes]] = []
-        pos, n = 0, chunk.uncompressed_size
-        last, ordered = lo, True
-        while pos < n:
-            if pos + 9 > n:
-                raise ReaderError(f"Truncated record at offset {pos}.")
-            op, length = rec(body, pos)
-            end = pos + 9 + length
-            if end > n:
-                raise ReaderError(f"Truncated record at offset {pos}.")
-            if op == 0x05:
-                if length < 22:
-                    raise ReaderError(f"Invalid message record length {length}.")
-                cid, _seq, t, _pub = msg(body, pos + 9)
-                conn = cmap.get(cid)
-                if conn is not None and lo <= t <= hi:
-                    out.append((conn, t, body[pos + 31:end]))
-                    if t < last:
-                        ordered = False
-                    last = t
-            pos = end
+        start, end, cid, t, status, bad_at = scan_messages(body)
+        if status == TRUNCATED:
+            raise ReaderError(f"Truncated record at offset {bad_at}.")
+        if status == BAD_LENGTH:
+            raise ReaderError(f"Invalid message record length at offset {bad_at}.")
+        keep = (t >= lo) & (t <= hi)
+        keep &= np.isin(cid, np.fromiter(cmap, np.int64, len(cmap)))
+        idx = np.flatnonzero(keep)
+        times: list[int] = t[idx].tolist()
+        conns: list[Any] = [cmap[c] for c in cid[idx].tolist()]
+        raws: list[bytes] = [body[a:b] for a, b in zip(start[idx].tolist(), end[idx].tolist(),
+                                                       strict=True)]
+        ordered = bool(np.all(np.diff(t[idx]) >= 0))
+        cids = cid[idx]
         if not ordered:
-            out.sort(key=lambda m: m[1])
-        yield from out
+            order = sorted(range(len(times)), key=times.__getitem__)   # stable
+            conns = [conns[k] for k in order]
+            times = [times[k] for k in order]
+            raws = [raws[k] for k in order]
+            cids = cids[np.asarray(order, np.int64)]
+        yield conns, times, raws, cids
 
 
 def _read_exact(bio: BinaryIO, size: int, error: type[Exception]) -> bytes:
@@ -621,6 +652,13 @@ class ChainSource:
             mine = [c for c in s.conns if id(c) in ids]
             if mine:
                 yield from s.messages(mine)
+
+    def runs(self, conns: Sequence[Conn]) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
+        ids = {id(c) for c in conns}
+        for s in self.sources:
+            mine = [c for c in s.conns if id(c) in ids]
+            if mine:
+                yield from message_runs(s, mine)
 
     def close(self) -> None:
         for s in self.sources:

@@ -101,3 +101,27 @@ def pick(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, size: int,
     vert = rng.uniform(size=size) < vertex_frac
     u[vert] = np.round(u[vert])
     return lo + u * (hi - lo)
+
+
+def star_urdf(rng: np.random.Generator, branches: int) -> str:
+    """A hub on a z joint carrying ``branches`` one-joint arms (a tree: the mass-matrix
+    entries between two arms are exactly zero)."""
+    links = ['<link name="base"/>',
+             '<link name="hub"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" '
+             'iyy="0.1" iyz="0" izz="0.1"/></inertial></link>']
+    lim = '<limit lower="-3" upper="3" effort="1" velocity="1"/>'
+    joints = ['<joint name="j0" type="revolute"><parent link="base"/><child link="hub"/>'
+              f'<axis xyz="0 0 1"/>{lim}</joint>']
+    for k in range(branches):
+        ic = random_inertia(rng)
+        links.append(
+            f'<link name="b{k}"><inertial><origin xyz="{_fmt(rng.uniform(-.1, .1, 3))}"/>'
+            f'<mass value="1"/><inertia ixx="{ic[0, 0]:.17g}" ixy="{ic[0, 1]:.17g}" '
+            f'ixz="{ic[0, 2]:.17g}" iyy="{ic[1, 1]:.17g}" iyz="{ic[1, 2]:.17g}" '
+            f'izz="{ic[2, 2]:.17g}"/></inertial></link>')
+        joints.append(
+            f'<joint name="jb{k}" type="revolute"><parent link="hub"/><child link="b{k}"/>'
+            f'<origin xyz="{_fmt(rng.uniform(-.3, .3, 3))}" rpy="{_fmt(rng.uniform(-3, 3, 3))}"/>'
+            f'<axis xyz="1 0 0"/>{lim}</joint>')
+    return '<?xml version="1.0"?>\n<robot name="star">\n' + "\n".join(links + joints) \
+        + "\n</robot>\n"

@@ -95,7 +95,7 @@ def to_model_order(model: RobotModel, a: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- point box
 
 
-@pytest.mark.parametrize("method", ["exact", "ianea"])
+@pytest.mark.parametrize("method", ["exact", "exact/numpy", "ianea"])
 @pytest.mark.parametrize("which", ["lwa4p", "chain1", "chain2", "chain3", "chain_locked"])
 def test_point_box_reproduces_pinocchio(tmp_path: Path, which: str, method: str) -> None:
     """No uncertainty: lower == upper == nominal == rnea + rotor + friction (1e-9)."""
@@ -117,7 +117,9 @@ def test_point_box_reproduces_pinocchio(tmp_path: Path, which: str, method: str)
     model = build_model(cfg)
     rng = np.random.default_rng(11)
     q, qd, qdd = random_motion(rng, 200, model.n)
-    env = torque_envelope(model, q, qd, qdd, method=method)  # type: ignore[arg-type]
+    name, _, backend = method.partition("/")
+    env = torque_envelope(model, q, qd, qdd, method=name,  # type: ignore[arg-type]
+                          backend=backend or "compiled")
     jb = model.joint_box
     rotor = jb.rotor[:, 0]
     qm, qdm, qddm = (to_model_order(model, a) for a in (q, qd, qdd))
@@ -210,12 +212,13 @@ def test_containment(tmp_path: Path, name: str, interval_qdd: bool) -> None:
     if interval_qdd:
         lo = qdd - rng.uniform(0, 0.5, qdd.shape)
         hi = qdd + rng.uniform(0, 0.5, qdd.shape)
-        envs = {m: torque_envelope(model, q, qd, (lo, hi), method=m)  # type: ignore[arg-type]
-                for m in ("exact", "ianea")}
     else:
         lo = hi = qdd
-        envs = {m: torque_envelope(model, q, qd, qdd, method=m)  # type: ignore[arg-type]
-                for m in ("exact", "ianea")}
+    # both backends of the exact method (compiled kernel, numpy reference) and IANEA
+    envs = {m: torque_envelope(model, q, qd, (lo, hi),  # type: ignore[arg-type]
+                               method=m.partition("/")[0],
+                               backend=m.partition("/")[2] or "compiled")
+            for m in ("exact", "exact/numpy", "ianea")}
     inv = np.argsort(model.perm)
     checked = 0
     misses = {m: 0 for m in envs}
@@ -230,7 +233,7 @@ def test_containment(tmp_path: Path, name: str, interval_qdd: bool) -> None:
             for m, env in envs.items():
                 misses[m] += int(np.sum((tau < env.lower[t]) | (tau > env.upper[t])))
     assert checked >= 1e5
-    assert misses == {"exact": 0, "ianea": 0}
+    assert misses == {"exact": 0, "exact/numpy": 0, "ianea": 0}
     # the exact envelope is inside the IANEA one (up to the interval-qdd tolerance: a bound
     # may exceed the exact one by 1 % of the envelope width)
     slack = 0.01 * (envs["exact"].upper - envs["exact"].lower) + 1e-9
@@ -257,9 +260,11 @@ def test_regressor_truth_matches_rnea(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- exactness
 
 
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
 @pytest.mark.parametrize("interval_qdd", [False, True])
 @pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect", "chain"])
-def test_exact_bounds_are_attained(tmp_path: Path, name: str, interval_qdd: bool) -> None:
+def test_exact_bounds_are_attained(tmp_path: Path, name: str, interval_qdd: bool,
+                                   backend: str) -> None:
     """The arg-max / arg-min parameters (inside the box) reproduce every bound through
     pinocchio.rnea to 1e-8."""
     model = build_model(load_config(_configs(tmp_path)[name]))
@@ -273,10 +278,11 @@ def test_exact_bounds_are_attained(tmp_path: Path, name: str, interval_qdd: bool
         hi = qdd[t] + (rng.uniform(0, 0.5, n) if interval_qdd else 0.0)
         lo_e, hi_e = lo + jb.accel_error[:, 0], hi + jb.accel_error[:, 1]
         env = torque_envelope(model, q[t][None, model.perm], qd[t][None, model.perm],
-                              (lo[None, model.perm], hi[None, model.perm]), qdd_tol=0.0)
+                              (lo[None, model.perm], hi[None, model.perm]), qdd_tol=0.0,
+                              backend=backend)
         bound_up = to_model_order(model, env.upper)[0]
         bound_lo = to_model_order(model, env.lower)[0]
-        for w in exact_witnesses(model, q[t], qd[t], lo_e, hi_e):
+        for w in exact_witnesses(model, q[t], qd[t], lo_e, hi_e, backend=backend):
             assert np.all(w.qdd >= lo_e - 1e-12) and np.all(w.qdd <= hi_e + 1e-12)
             pi = model.rest_pi()
             for b in model.uncertain_bodies:
@@ -294,8 +300,9 @@ def test_exact_bounds_are_attained(tmp_path: Path, name: str, interval_qdd: bool
     assert worst < 1e-8, worst
 
 
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
 @pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect", "chain"])
-def test_interval_qdd_tolerance(tmp_path: Path, name: str) -> None:
+def test_interval_qdd_tolerance(tmp_path: Path, name: str, backend: str) -> None:
     """Default interval-qdd bounds: never inside the exact ones, at most 1 % of the width
     outside them; rows reported exact are exact."""
     from iacli.dynamics.exact import exact_bounds
@@ -305,8 +312,8 @@ def test_interval_qdd_tolerance(tmp_path: Path, name: str) -> None:
     q, qd, qdd = (a.T for a in random_motion(rng, 300, model.n, qd_zero_frac=0.1))
     lo = qdd - rng.uniform(0, 0.5, qdd.shape)
     hi = qdd + rng.uniform(0, 0.5, qdd.shape)
-    exact = exact_bounds(model, q, qd, lo, hi, qdd_tol=0.0)
-    tol = exact_bounds(model, q, qd, lo, hi, qdd_tol=0.01)
+    exact = exact_bounds(model, q, qd, lo, hi, qdd_tol=0.0, backend=backend)
+    tol = exact_bounds(model, q, qd, lo, hi, qdd_tol=0.01, backend=backend)
     width = exact.upper - exact.lower
     gap_up = (tol.upper - exact.upper) / width
     gap_lo = (exact.lower - tol.lower) / width

@@ -13,12 +13,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from robots import pick, random_motion
+from robots import pick, random_motion, star_urdf, write_config
 from test_engine import _configs, chain_config, sample_params, true_torques
 
 from iacli import load_config
 from iacli.dynamics.exact import ExactResult, exact_bounds, exact_witnesses
 from iacli.dynamics.model import RobotModel, build_model
+from iacli.errors import ModelError
 
 
 def _compare(model: RobotModel, q: np.ndarray, qd: np.ndarray, lo: np.ndarray,
@@ -140,3 +141,76 @@ def test_unknown_backend_is_refused(tmp_path: Path) -> None:
     z = np.zeros((model.n, 2))
     with pytest.raises(ValueError, match="backend"):
         exact_bounds(model, z, z, z, z, backend="fortran")
+
+
+def _star(tmp: Path, branches: int, rotor: float = 0.1) -> RobotModel:
+    (tmp / "star.urdf").write_text(star_urdf(np.random.default_rng(0), branches),
+                                   encoding="utf-8")
+    cfg = write_config(tmp, {"robot": {"urdf": "star.urdf"},
+                             "motors": {"rotor_inertia": {"all": rotor}},
+                             "uncertainty": {"links": {"b0": {"mass": [0.5, 2.0],
+                                                              "com": {"x": [0, 0.05]}}}}},
+                       f"star{branches}.yaml")
+    return build_model(load_config(cfg))
+
+
+def test_structural_zeros_of_the_mass_matrix_are_not_ambiguous(tmp_path: Path) -> None:
+    """Between two arms of a tree M_ij is exactly 0: its sign must not count as ambiguous
+    (a rotor-sized safety on every row made each such row inexact and, with qdd_tol=0,
+    enumerated 2^(arms) no-op vertices)."""
+    model = _star(tmp_path, 8)
+    rng = np.random.default_rng(1)
+    q, qd, qdd = (a.T.copy() for a in random_motion(rng, 40, model.n))
+    _, b, close = _compare(model, q, qd, qdd - 0.3, qdd + 0.3, 0.01)
+    assert close.all()
+    arms = [i for i, name in enumerate(model.chain.names) if name not in ("j0", "jb0")]
+    assert b.exact_rows[arms].all()
+
+
+def test_vertex_search_is_capped_and_stays_sound(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """qdd_tol=0 with the enumeration capped (MAX_ENUM, lowered here to 1 so the cap bites
+    on a 6-joint chain): rows with more ambiguous coordinates enumerate the largest and
+    keep the sound gap bound of the others (not exact); both backends agree; pinocchio's
+    torques for sampled parameters and accelerations (vertices included) stay inside."""
+    import iacli.dynamics.exact as ex
+
+    model = build_model(load_config(_configs(tmp_path)["chain"]))
+    rng = np.random.default_rng(5)
+    q, qd, qdd = (a.T.copy() for a in random_motion(rng, 40, model.n))
+    lo, hi = qdd - 0.5, qdd + 0.5
+    full = {k: exact_bounds(model, q, qd, lo, hi, qdd_tol=0.0, backend=k)
+            for k in ("numpy", "compiled")}
+    assert full["compiled"].exact_rows.all()
+    monkeypatch.setattr(ex, "MAX_ENUM", 1)
+    a, b, close = _compare(model, q, qd, lo, hi, 0.0)
+    assert close.mean() > 0.97
+    capped = ~b.exact_rows
+    assert 0 < capped.mean() < 1
+    # capped rows: sound relaxations of the exact bounds; the others unchanged
+    for got, ref in ((a, full["numpy"]), (b, full["compiled"])):
+        assert np.all(got.upper >= ref.upper - 1e-9) and np.all(got.lower <= ref.lower + 1e-9)
+        assert not np.any((got.upper > ref.upper + 1e-9) & got.exact_rows)
+    for s in np.flatnonzero(capped.any(axis=0))[:4]:
+        p = sample_params(model, rng, 200)
+        for qv in pick(rng, lo[:, s], hi[:, s], 6, vertex_frac=0.8):
+            tau = true_torques(model, q[:, s], qd[:, s], qv, p)
+            assert np.all(tau >= b.lower[:, s]) and np.all(tau <= b.upper[:, s])
+
+
+def test_too_many_uncertain_accelerations_are_refused(tmp_path: Path) -> None:
+    model = _star(tmp_path, 63, rotor=0.0)
+    z = np.zeros((model.n, 1))
+    with pytest.raises(ModelError, match="at most 62"):
+        exact_bounds(model, z, z, z - 0.1, z + 0.1)
+    exact_bounds(model, z, z, z, z)     # point accelerations: fine
+
+
+def test_pack_follows_in_place_changes(tmp_path: Path) -> None:
+    """The packed copy of a model is rebuilt when its arrays are changed in place."""
+    model = build_model(load_config(_configs(tmp_path)["lwa4p_detect"]))
+    rng = np.random.default_rng(2)
+    q, qd, qdd = (a.T.copy() for a in random_motion(rng, 20, model.n))
+    exact_bounds(model, q, qd, qdd, qdd)
+    model.uncertain_bodies[0].com[0, 1] += 0.05
+    _compare(model, q, qd, qdd, qdd, 0.01)

@@ -125,6 +125,12 @@ def _cpus() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+COMPILED_FROM = 8192
+"""The exact envelope of a log runs in the compiled kernel when its first block has this
+many samples (a long log: the kernel's ~0.9 s load pays off over the blocks that follow),
+else in numpy; one backend per log (see iacli.dynamics.exact.AUTO_MIN_SAMPLES)."""
+
+
 def _pool(jobs: int, cfg: Config) -> ProcessPoolExecutor:
     """Worker processes, each limited to one BLAS thread (``jobs`` workers must not each
     start a BLAS thread per core: on 2 cores that made ``--jobs 2`` no faster)."""
@@ -132,9 +138,10 @@ def _pool(jobs: int, cfg: Config) -> ProcessPoolExecutor:
 
 
 def _envelope_job(args: tuple[Any, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
-    q, qd, qdd, method, unit = args
+    q, qd, qdd, method, unit, backend = args
     with np.errstate(all="ignore"):     # non-finite rows are dropped by the caller
-        env = torque_envelope(_WORKER["model"], q, qd, (qdd, qdd), method=method, unit=unit)
+        env = torque_envelope(_WORKER["model"], q, qd, (qdd, qdd), method=method, unit=unit,
+                              backend=backend)
     return env.lower, env.upper, env.nominal
 
 
@@ -198,18 +205,23 @@ class Detector:
         pool: ProcessPoolExecutor | None = None
         pending: deque[tuple[PreparedBlock, Future[Any] | tuple[Any, ...]]] = deque()
         chunks = 0
+        backend = ""
 
         def envelope(p: PreparedBlock) -> Future[Any] | tuple[Any, ...]:
-            nonlocal pool, chunks
+            nonlocal pool, chunks, backend
             chunks += 1
+            if not backend:     # one backend per log, chosen from its first chunk's size
+                backend = "compiled" if len(p.q) >= COMPILED_FROM else "numpy"
             if pool is None and self.jobs > 1 and chunks > 1:
                 pool = _pool(self.jobs, self.cfg)      # a log of one chunk needs no workers
             if pool is not None:
-                return pool.submit(_envelope_job, (p.q, p.qd, p.qdd, self.method, self.unit))
+                return pool.submit(_envelope_job, (p.q, p.qd, p.qdd, self.method, self.unit,
+                                                   backend))
             with np.errstate(all="ignore"):     # non-finite rows are dropped below
                 env = torque_envelope(self.model, p.q, p.qd, (p.qdd, p.qdd),
                                       method=self.method,  # type: ignore[arg-type]
-                                      unit=self.unit)  # type: ignore[arg-type]
+                                      unit=self.unit,  # type: ignore[arg-type]
+                                      backend=backend)
             return env.lower, env.upper, env.nominal
 
         def finish_one() -> None:

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from iacli.config import Config
-from iacli.dynamics.exact import BACKENDS, QDD_TOL, exact_bounds
+from iacli.dynamics.exact import AUTO_MIN_SAMPLES, BACKENDS, QDD_TOL, exact_bounds
 from iacli.dynamics.interval import IArray, down, idiv_pos, up
 from iacli.dynamics.model import RobotModel, build_model
 from iacli.errors import InputShapeError
@@ -74,7 +74,7 @@ def torque_envelope(
     *,
     qdd_tol: float | None = None,
     chunk: int = CHUNK,
-    backend: str = "compiled",
+    backend: str = "auto",
 ) -> Envelope:
     """Guaranteed torque (or current) envelope of a sampled motion.
 
@@ -100,9 +100,10 @@ def torque_envelope(
     chunk:
         Samples per block of work (memory stays bounded).
     backend:
-        ``exact`` only: ``"compiled"`` (default, the numba kernel of
-        :mod:`iacli.dynamics.kernel`) or ``"numpy"`` (the array implementation, the
-        readable reference; same bounds to rounding, several times slower).
+        ``exact`` only: ``"compiled"`` (the numba kernel of :mod:`iacli.dynamics.kernel`),
+        ``"numpy"`` (the array implementation, the readable reference; same bounds to
+        rounding, several times slower on long motions) or ``"auto"`` (default: compiled
+        for motions of :data:`~iacli.dynamics.exact.AUTO_MIN_SAMPLES` samples or more).
     """
     model = cfg if isinstance(cfg, RobotModel) else build_model(cfg)
     n = model.n
@@ -124,6 +125,8 @@ def torque_envelope(
     if backend not in BACKENDS:
         raise InputShapeError(f"backend: expected one of {', '.join(BACKENDS)}, "
                               f"got {backend!r}")
+    if backend == "auto":     # decided on the whole motion, not per chunk
+        backend = "compiled" if t >= AUTO_MIN_SAMPLES else "numpy"
     perm = model.perm
     inv = np.argsort(perm)
     qm, qdm = q_a[:, inv], qd_a[:, inv]

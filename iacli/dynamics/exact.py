@@ -47,12 +47,20 @@ from iacli.dynamics import terms
 from iacli.dynamics.interval import gamma, widen
 from iacli.dynamics.model import BodyBox, JointBox, RobotModel
 from iacli.dynamics.spatial import sym_from6
+from iacli.errors import ModelError
 
 FloatArray = NDArray[np.float64]
 
 
 QDD_TOL = 0.01
 """Default relative gap (of the envelope width) allowed for interval-qdd bounds."""
+
+MAX_ENUM = 16
+"""Most acceleration coordinates whose signs are enumerated per (joint, sample) row
+(2^16 vertices); beyond, the smallest gaps keep their sound bound (row not exact)."""
+
+MAX_QDD_JOINTS = 62
+"""Most joints with an uncertain acceleration (vertex codes are int64 bit sets)."""
 
 
 def error_budget_k(n: int) -> int:
@@ -410,7 +418,7 @@ def _kkt_max(plan: QuadPlan, body: BodyBox, y: FloatArray, coef: FloatArray,
         g0, big_r = _centred_form(body, sgn * y[:, ill])
         bound = g0 + big_r
         # relative safety for the rounding of this short sum
-        out[ill] = np.maximum(out[ill], bound * (1.0 + 1e-12) + 1e-12 * np.abs(bound))
+        out[ill] = np.maximum(out[ill], bound + 2e-12 * np.abs(bound))
     return out
 
 
@@ -630,12 +638,19 @@ class ExactResult:
     width from the exact bound; the vertex codes then give the attained value)."""
 
 
-BACKENDS = ("compiled", "numpy")
+BACKENDS = ("auto", "compiled", "numpy")
+
+AUTO_MIN_SAMPLES = 50_000
+"""``backend="auto"`` runs the compiled kernel from this many samples (per call) on; below,
+the numpy code. Loading the kernel costs ~0.9 s once per process (numba's import and the
+cached code); it saves ~25 us/sample with an interval acceleration and ~2 us with a point
+one (bench/bench_bounds.py), so a one-off call breaks even from ~36,000 samples. Callers
+that stream many blocks (the detector) choose for themselves."""
 
 
 def exact_bounds(
     model: RobotModel, q: FloatArray, qd: FloatArray, qdd_lo: FloatArray, qdd_hi: FloatArray,
-    qdd_tol: float = QDD_TOL, backend: str = "compiled",
+    qdd_tol: float = QDD_TOL, backend: str = "auto",
 ) -> ExactResult:
     """Exact envelope; arrays (n, T) in model order (q rad/m, qd rad/s, qdd rad/s^2).
 
@@ -644,19 +659,25 @@ def exact_bounds(
     envelope width; ``qdd_tol=0`` always enumerates (see :func:`_interval_qdd`).
 
     ``backend``: ``"compiled"`` runs the algorithm per sample in compiled loops
-    (:mod:`iacli.dynamics.kernel`, numba); ``"numpy"`` on whole arrays of samples. Both
-    perform the same operations and agree to rounding (tests/test_kernel.py); the numpy
-    one is the readable reference.
+    (:mod:`iacli.dynamics.kernel`, numba); ``"numpy"`` on whole arrays of samples (the
+    readable reference); ``"auto"`` the first from :data:`AUTO_MIN_SAMPLES` samples on.
+    Both agree to rounding, except that the compiled one can be tighter (exact) on rows
+    where the numpy one falls back to a sound centred form (tests/test_kernel.py).
     """
+    qr = 0.5 * (qdd_hi - qdd_lo)
+    joints = [j for j in range(model.n) if np.any(qr[j] > 0)]
+    if len(joints) > MAX_QDD_JOINTS:
+        raise ModelError(f"{len(joints)} joints with an uncertain acceleration: the exact "
+                         f"method handles at most {MAX_QDD_JOINTS} (use --method ianea)")
+    if backend == "auto":
+        backend = "compiled" if q.shape[1] >= AUTO_MIN_SAMPLES else "numpy"
     if backend == "compiled":
         from iacli.dynamics import kernel
 
-        qr = 0.5 * (qdd_hi - qdd_lo)
-        joints = [j for j in range(model.n) if np.any(qr[j] > 0)]
         lo, hi, nom, v_up, v_lo, exact = kernel.run(
             model, q, qd, 0.5 * (qdd_lo + qdd_hi), qr,
             np.maximum(np.abs(qdd_lo), np.abs(qdd_hi)), joints, qdd_tol,
-            gamma(error_budget_k(model.n)))
+            gamma(error_budget_k(model.n)), MAX_ENUM)
         return ExactResult(lo, hi, nom, v_up, v_lo, joints, exact)
     if backend != "numpy":
         raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
@@ -763,7 +784,8 @@ def _interval_qdd(
             mag += np.maximum(np.abs(lo_b), np.abs(hi_b)).reshape(n, t)
         a_lo[j] += jb.rotor[j, 0]
         b_hi[j] += jb.rotor[j, 1]
-        safety = 1e-9 * (mag + abs(jb.rotor[j, 1]))
+        mag[j] += abs(jb.rotor[j, 1])       # the rotor enters M_jj only
+        safety = 1e-9 * mag
         a_lo, b_hi = a_lo - safety, b_hi + safety
         cen = 0.5 * (a_lo + b_hi)
         fixed.append(np.where(cen >= 0, 1.0, -1.0))
@@ -815,6 +837,11 @@ def _interval_qdd(
         order = np.argsort(c, axis=0)
         csum = np.cumsum(np.take_along_axis(c, order, axis=0), axis=0)
         keep_sorted = csum <= tol * width_lb.ravel()[rows]
+        # enumerate at most MAX_ENUM coordinates per row (the largest gaps); the others
+        # keep their sound gap bound (the row is then not exact)
+        amb = (np.take_along_axis(c, order, axis=0) > 0) & ~keep_sorted
+        from_top = np.cumsum(amb[::-1], axis=0)[::-1]
+        keep_sorted |= amb & (from_top > MAX_ENUM)
         keep = np.zeros_like(keep_sorted)
         np.put_along_axis(keep, order, keep_sorted, axis=0)
         enum = (c > 0) & ~keep
@@ -913,16 +940,19 @@ class Witness:
 
 
 def exact_witnesses(
-    model: RobotModel, q: FloatArray, qd: FloatArray, qdd_lo: FloatArray, qdd_hi: FloatArray
+    model: RobotModel, q: FloatArray, qd: FloatArray, qdd_lo: FloatArray, qdd_hi: FloatArray,
+    backend: str = "auto",
 ) -> list[Witness]:
     """For one sample (arrays (n,), model order): the arg-max / arg-min parameters of every
-    joint's upper and lower exact bound (2 n witnesses, upper bounds first)."""
+    joint's upper and lower exact bound (2 n witnesses, upper bounds first). ``backend``
+    computes the bounds whose attaining vertices are used (see :func:`exact_bounds`)."""
     n = model.n
     jb = model.joint_box
     def col(a: FloatArray) -> FloatArray:
         return np.asarray(a, dtype=float)[:, None]
 
-    res = exact_bounds(model, col(q), col(qd), col(qdd_lo), col(qdd_hi), qdd_tol=0.0)
+    res = exact_bounds(model, col(q), col(qd), col(qdd_lo), col(qdd_hi), qdd_tol=0.0,
+                       backend=backend)
     out = []
     qc = 0.5 * (qdd_lo + qdd_hi)
     qr = 0.5 * (qdd_hi - qdd_lo)

@@ -34,6 +34,7 @@ N·m); spatial vectors (angular | linear) in joint frames.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import threading
 import weakref
@@ -287,7 +288,7 @@ def _com_max(y: FloatArray, sgn: float, bt: FloatArray, bi: int) -> float:
     if ill:
         g0, big_r = _centred(y, sgn, bt, bi)
         bound = g0 + big_r
-        alt = bound * (1.0 + 1e-12) + 1e-12 * abs(bound)
+        alt = bound + 2e-12 * abs(bound)
         if alt > best:
             best = alt
     return best
@@ -487,7 +488,7 @@ def _exact_kernel(
     rotor: FloatArray, viscous: FloatArray, coulomb: FloatArray, cextra: FloatArray,
     band: FloatArray, dist: FloatArray,
     q: FloatArray, qd: FloatArray, qc: FloatArray, qr: FloatArray, qdd_abs: FloatArray,
-    qdd_joints: IntArray, tol: float, gam: float,
+    qdd_joints: IntArray, tol: float, gam: float, max_enum: int,
     lower: FloatArray, upper: FloatArray, nominal: FloatArray, v_up: IntArray,
     v_lo: IntArray, exact: NDArray[np.bool_],
 ) -> None:
@@ -863,10 +864,11 @@ def _exact_kernel(
                 for c in range(kq):
                     j = qdd_joints[c]
                     a_lo, b_hi, mag = elo[c, i], ehi[c, i], emag[c, i]
-                    if i == j:
+                    if i == j:              # the rotor enters M_jj only
                         a_lo += rotor[j, 0]
                         b_hi += rotor[j, 1]
-                    safety = 1e-9 * (mag + abs(rotor[j, 1]))
+                        mag += abs(rotor[j, 1])
+                    safety = 1e-9 * mag
                     a_lo, b_hi = a_lo - safety, b_hi + safety
                     cen = 0.5 * (a_lo + b_hi)
                     fixed[c] = 1.0 if cen >= 0 else -1.0
@@ -924,6 +926,15 @@ def _exact_kernel(
                     for c in range(kq):
                         csum += contrib[order[c]]
                         keep[order[c]] = csum <= tol * width_lb
+                    # at most max_enum enumerated (the largest gaps); the rest keep their
+                    # sound gap bound
+                    count = 0
+                    for c in range(kq - 1, -1, -1):
+                        o = order[c]
+                        if contrib[o] > 0 and not keep[o]:
+                            count += 1
+                            if count > max_enum:
+                                keep[o] = True
                     kept = 0.0
                     n_enum = 0
                     for c in range(kq):
@@ -1047,15 +1058,36 @@ _LOADED = False
 COMPILE_NOTICE_S = 3.0
 """Seconds after which the first kernel call of a process logs that it is compiling."""
 
-_PACKED: dict[int, tuple[weakref.ref[RobotModel], Packed]] = {}
+_PACKED: dict[int, tuple[weakref.ref[RobotModel], bytes, Packed]] = {}
+
+
+def _fingerprint(model: RobotModel) -> bytes:
+    """Digest of every array :func:`pack` reads (a model's arrays can be changed in
+    place: the cache must not then serve the old copy)."""
+    h = hashlib.blake2b(digest_size=16)
+    c = model.chain
+    for a in (c.parent, c.rot0, c.pos0, c.axis, c.prismatic, c.gravity):
+        h.update(np.ascontiguousarray(a).tobytes())
+    for b in model.bodies:
+        h.update(repr((b.name, b.joint, b.mass, b.inertia_scale, b.mass_nom, b.uncertain))
+                 .encode())
+        for a in (b.rot, b.pos, b.tmat, b.com, b.ic_ref, b.com_nom, b.ic_nom):
+            h.update(np.ascontiguousarray(a).tobytes())
+        if b.ic_box is not None:
+            h.update(np.ascontiguousarray(b.ic_box).tobytes())
+    jb = model.joint_box
+    for a in (jb.rotor, jb.viscous, jb.coulomb, jb.coulomb_extra, jb.band, jb.disturbance):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.digest()
 
 
 def pack(model: RobotModel) -> Packed:
-    """Flatten ``model`` for the kernel (cached per model object)."""
+    """Flatten ``model`` for the kernel (cached per model object and contents)."""
     key = id(model)
+    digest = _fingerprint(model)
     got = _PACKED.get(key)
-    if got is not None and got[0]() is model:
-        return got[1]
+    if got is not None and got[0]() is model and got[1] == digest:
+        return got[2]
     from iacli.dynamics.exact import pi_absmax
 
     chain = model.chain
@@ -1098,18 +1130,23 @@ def pack(model: RobotModel) -> Packed:
             jb.rotor, jb.viscous, jb.coulomb, jb.coulomb_extra, jb.band, jb.disturbance)),
     )
     packed = Packed(arrays)
-    if len(_PACKED) > 64:
-        for dead in [k for k, (ref, _) in _PACKED.items() if ref() is None]:
+    if len(_PACKED) >= 64:
+        for dead in [k for k, (ref, _d, _p) in _PACKED.items() if ref() is None]:
             del _PACKED[dead]
-    _PACKED[key] = (weakref.ref(model), packed)
+        while len(_PACKED) >= 64:
+            del _PACKED[next(iter(_PACKED))]
+    _PACKED[key] = (weakref.ref(model), digest, packed)
     return packed
 
 
 def run(model: RobotModel, q: FloatArray, qd: FloatArray, qc: FloatArray, qr: FloatArray,
-        qdd_absmax: FloatArray, qdd_joints: list[int], tol: float, gam: float
-        ) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, IntArray, NDArray[np.bool_]]:
+        qdd_absmax: FloatArray, qdd_joints: list[int], tol: float, gam: float,
+        max_enum: int) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, IntArray,
+                                NDArray[np.bool_]]:
     """Run the kernel on (n, T) arrays (model order); returns lower, upper, nominal, the
-    vertex codes of the upper and lower bounds and the exact-row mask, each (n, T)."""
+    vertex codes of the upper and lower bounds and the exact-row mask, each (n, T).
+    ``max_enum``: most acceleration signs enumerated per row
+    (:data:`iacli.dynamics.exact.MAX_ENUM`)."""
     n, t = q.shape
     lower = np.empty((n, t))
     upper = np.empty((n, t))
@@ -1122,7 +1159,7 @@ def run(model: RobotModel, q: FloatArray, qd: FloatArray, qc: FloatArray, qr: Fl
         return np.ascontiguousarray(a, dtype=np.float64)
 
     args = (*pack(model).arrays, c(q), c(qd), c(qc), c(qr), c(qdd_absmax),
-            np.asarray(qdd_joints, dtype=np.int64), float(tol), float(gam),
+            np.asarray(qdd_joints, dtype=np.int64), float(tol), float(gam), int(max_enum),
             lower, upper, nominal, v_up, v_lo, exact)
     global _LOADED
     if _LOADED:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -89,25 +89,32 @@ def message_runs(src: Source, conns: Sequence[Conn]
                  ) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
     """``src.messages(conns)`` as runs of consecutive messages of one connection: (conn,
     log times ns, raw messages). A source may implement ``runs(conns)`` to yield long
-    runs (whole MCAP chunks) that are decoded as blocks; otherwise each message is a run.
-    Read errors are raised between runs, as between messages."""
+    runs (whole MCAP chunks) that are decoded as blocks; the messages of the others are
+    grouped by :func:`group_runs`. Read errors are raised between runs, as between
+    messages."""
     runs = getattr(src, "runs", None)
     if runs is not None:
         yield from runs(conns)
-        return
-    # group up to RUN messages; what was read before an error is yielded before it
+    else:
+        yield from group_runs(src.messages(conns))
+
+
+def group_runs(messages: Iterable[tuple[Conn, int, bytes]]
+               ) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
+    """Consecutive messages of one connection grouped, at most :data:`RUN` a run; what
+    was read before an error is yielded before it."""
     cur: Conn | None = None
     times: list[int] = []
     raws: list[bytes] = []
     try:
-        for conn, t, raw in src.messages(conns):
+        for conn, t, raw in messages:
             if conn is not cur or len(raws) >= RUN:
                 if cur is not None and raws:
                     yield cur, times, raws
                 cur, times, raws = conn, [], []
             times.append(t)
             raws.append(raw)
-    except BaseException:
+    except Exception:      # not GeneratorExit: a closed generator must not yield
         if cur is not None and raws:
             yield cur, times, raws
         raise

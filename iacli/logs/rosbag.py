@@ -3,7 +3,7 @@
 rosbag2 goes through rosbags' ``rosbag2.Reader`` (what ``AnyReader`` wraps), used directly
 so that type definitions are only parsed for the topics iacli reads: one unusable
 definition of an unrelated topic must not make a bag unreadable; the messages of MCAP
-storage are taken out of the chunks by :func:`_mcap_messages` (rosbags' order and checks,
+storage are taken out of the chunks by :func:`_mcap_chunks` (rosbags' order and checks,
 ~6x cheaper per message) unless chunks overlap in time. ROS 1 bags are streamed
 record by record by :class:`Ros1Scan` (rosbags' ``rosbag1.Reader`` holds an index entry
 per message: ~200 MB per million); their definitions go through rosbags' typestore.
@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from iacli.errors import LogError
 from iacli.logs import msgdefs
-from iacli.logs.bagio import BagReader, Conn, Source, SourceError, message_runs
+from iacli.logs.bagio import BagReader, Conn, Source, SourceError, group_runs, message_runs
 from iacli.logs.base import LogReport, LogSpec
 from iacli.logs.stream import one_line
 
@@ -80,6 +80,14 @@ class RosbagsSource:
             raise
 
     def messages(self, conns: Sequence[Conn]) -> Iterator[tuple[Conn, int, bytes]]:
+        for conn, times, raws in self.runs(conns):
+            for t, raw in zip(times, raws, strict=True):
+                yield conn, t, raw
+
+    def runs(self, conns: Sequence[Conn]) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
+        """Runs of consecutive messages of one connection (see
+        :func:`iacli.logs.bagio.message_runs`): whole MCAP chunks when iacli reads them
+        (:func:`_mcap_storages`), else rosbags' messages grouped."""
         if not conns:
             return
         for r in self.readers:
@@ -89,27 +97,8 @@ class RosbagsSource:
             by = self._by_handle
             fast = None if self.ros1 else _mcap_storages(r, mine)
             if fast is None:
-                for c, t, raw in r.messages(connections=mine):
-                    yield by[id(c)], t, raw
-                continue
-            for storage, cmap in fast:
-                for c, t, raw in _mcap_messages(storage, cmap):
-                    yield by[id(c)], t, raw
-
-    def runs(self, conns: Sequence[Conn]) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
-        """:meth:`messages` as runs of consecutive messages of one connection: whole MCAP
-        chunks on the fast path (see :func:`iacli.logs.bagio.message_runs`)."""
-        if not conns:
-            return
-        for r in self.readers:
-            mine = [c.handle[1] for c in conns if c.handle[0] is r]
-            if not mine:
-                continue
-            by = self._by_handle
-            fast = None if self.ros1 else _mcap_storages(r, mine)
-            if fast is None:
-                for c, t, raw in r.messages(connections=mine):
-                    yield by[id(c)], [t], [raw]
+                yield from group_runs((by[id(c)], t, raw)
+                                      for c, t, raw in r.messages(connections=mine))
                 continue
             for storage, cmap in fast:
                 for cs, ts, raws, cids in _mcap_chunks(storage, cmap):
@@ -127,7 +116,7 @@ class RosbagsSource:
 
 def _mcap_storages(reader: Any, conns: Sequence[Any]) -> list[tuple[Any, dict[int, Any]]] | None:
     """The MCAP storages of an open rosbag2 ``Reader`` with, per storage, channel id ->
-    the reader's connection (rosbags' own matching), or None when :func:`_mcap_messages`
+    the reader's connection (rosbags' own matching), or None when :func:`_mcap_chunks`
     cannot reproduce rosbags' ``messages()`` (then rosbags is used)."""
     from rosbags.rosbag2.reader import DirectoryReader
     from rosbags.rosbag2.storage_mcap import McapReader
@@ -175,21 +164,15 @@ def _mcap_plain(storage: Any) -> bool:
 
 
 
-def _mcap_messages(storage: Any, cmap: dict[int, Any]) -> Iterator[tuple[Any, int, bytes]]:
-    """What rosbags' ``McapReader.messages(connections)`` yields (chunks selected,
-    decompressed and CRC-checked the same way; messages outside a chunk's time range
-    dropped; each chunk stably sorted by log time), with a flat record loop instead of
-    one BytesIO and one generator step per record: ~1 us instead of ~6 us a message."""
-    for conns, times, raws, _cids in _mcap_chunks(storage, cmap):
-        yield from zip(conns, times, raws, strict=True)
-
-
 def _mcap_chunks(storage: Any, cmap: dict[int, Any]
                  ) -> Iterator[tuple[list[Any], list[int], list[bytes], NDArray[np.int64]]]:
-    """The messages of :func:`_mcap_messages` one MCAP chunk at a time, as parallel lists
-    (connection, log time, raw message) and the channel ids (array). The records are
-    walked by :func:`iacli.logs.mcapscan.scan_messages`. A damaged chunk raises before
-    any of its messages is yielded, as with the message-by-message order."""
+    """What rosbags' ``McapReader.messages(connections)`` yields (chunks selected,
+    decompressed and CRC-checked the same way; messages outside a chunk's time range
+    dropped; each chunk stably sorted by log time), one MCAP chunk at a time as parallel
+    lists (connection, log time, raw message) and the channel ids (array). The records
+    are walked by :func:`iacli.logs.mcapscan.scan_messages` instead of one BytesIO and one
+    generator step per record. A damaged chunk raises before any of its messages is
+    yielded."""
     from rosbags.rosbag2.errors import ReaderError
     from rosbags.rosbag2.storage_mcap import decompress
 
@@ -647,11 +630,9 @@ class ChainSource:
             self.sources[-1].lost = value
 
     def messages(self, conns: Sequence[Conn]) -> Iterator[tuple[Conn, int, bytes]]:
-        ids = {id(c) for c in conns}
-        for s in self.sources:
-            mine = [c for c in s.conns if id(c) in ids]
-            if mine:
-                yield from s.messages(mine)
+        for conn, times, raws in self.runs(conns):
+            for t, raw in zip(times, raws, strict=True):
+                yield conn, t, raw
 
     def runs(self, conns: Sequence[Conn]) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
         ids = {id(c) for c in conns}

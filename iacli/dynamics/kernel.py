@@ -138,6 +138,96 @@ def _better(val: float, best: float) -> float:
     return val if (val > best or val != val) else best
 
 
+@_inline
+def _pick(i: int, v0: Any, v1: Any, v2: Any) -> Any:
+    """Component ``i`` of (v0, v1, v2)."""
+    return v0 if i == 0 else (v1 if i == 1 else v2)
+
+
+@_inline
+def _qij(i: int, j: int, q00: float, q01: float, q02: float, q11: float, q12: float,
+         q22: float) -> float:
+    """Entry (i, j) of the symmetric Q given by its upper triangle."""
+    lo, hi = min(i, j), max(i, j)
+    if lo == 0:
+        return float(_pick(hi, q00, q01, q02))
+    return q11 if hi == 1 else (q12 if lo == 1 else q22)
+
+
+@_inline
+def _edge_max(best: float, k: int, ym: float, h0: float, h1: float, h2: float, q00: float,
+              q01: float, q02: float, q11: float, q12: float, q22: float, l0: float,
+              u0: float, l1: float, u1: float, l2: float, u2: float, f0: bool, f1: bool,
+              f2: bool) -> float:
+    """KKT patterns with coordinate ``k`` stationary and the other two (``a < b``) at
+    each of their bounds (free coordinates ``f``: two bounds, else one)."""
+    qkk = _qij(k, k, q00, q01, q02, q11, q12, q22)
+    if not (_pick(k, f0, f1, f2) and qkk < 0):
+        return best
+    a = 1 if k == 0 else 0
+    b = 1 if k == 2 else 2
+    hk = _pick(k, h0, h1, h2)
+    lk, uk = _pick(k, l0, l1, l2), _pick(k, u0, u1, u2)
+    la, ua = _pick(a, l0, l1, l2), _pick(a, u0, u1, u2)
+    lb, ub = _pick(b, l0, l1, l2), _pick(b, u0, u1, u2)
+    qka = _qij(k, a, q00, q01, q02, q11, q12, q22)
+    qkb = _qij(k, b, q00, q01, q02, q11, q12, q22)
+    for ia in range(2 if _pick(a, f0, f1, f2) else 1):
+        xa = la if ia == 0 else ua
+        for ib in range(2 if _pick(b, f0, f1, f2) else 1):
+            xb = lb if ib == 0 else ub
+            xk = min(max((-0.5 * (hk + 2.0 * (qka * xa + qkb * xb))) / qkk, lk), uk)
+            if k == 0:
+                x0, x1, x2 = xk, xa, xb
+            elif k == 1:
+                x0, x1, x2 = xa, xk, xb
+            else:
+                x0, x1, x2 = xa, xb, xk
+            best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
+                                  x0, x1, x2), best)
+    return best
+
+
+@_inline
+def _face_max(best: float, ill: bool, b: int, ym: float, h0: float, h1: float, h2: float,
+              q00: float, q01: float, q02: float, q11: float, q12: float, q22: float,
+              l0: float, u0: float, l1: float, u1: float, l2: float, u2: float, f0: bool,
+              f1: bool, f2: bool) -> tuple[float, bool]:
+    """KKT patterns with the two coordinates other than ``b`` (``k < l``) stationary and
+    ``b`` at each of its bounds; ``ill`` is set where the 2x2 system is ill-conditioned."""
+    k = 1 if b == 0 else 0
+    l_ = 1 if b == 2 else 2
+    a00 = _qij(k, k, q00, q01, q02, q11, q12, q22)
+    a01 = _qij(k, l_, q00, q01, q02, q11, q12, q22)
+    a11 = _qij(l_, l_, q00, q01, q02, q11, q12, q22)
+    if not (_pick(k, f0, f1, f2) and _pick(l_, f0, f1, f2) and a00 < 0 and a11 < 0):
+        return best, ill
+    det = a00 * a11 - a01 * a01
+    if abs(det) <= ILL_CONDITIONED * (abs(a00 * a11) + a01 * a01):
+        ill = True
+    if not det > 0:
+        return best, ill
+    hk, hl = _pick(k, h0, h1, h2), _pick(l_, h0, h1, h2)
+    qkb = _qij(k, b, q00, q01, q02, q11, q12, q22)
+    qlb = _qij(l_, b, q00, q01, q02, q11, q12, q22)
+    lb, ub = _pick(b, l0, l1, l2), _pick(b, u0, u1, u2)
+    for ib in range(2 if _pick(b, f0, f1, f2) else 1):
+        xb = lb if ib == 0 else ub
+        e0 = -0.5 * (hk + 2.0 * (qkb * xb))
+        e1 = -0.5 * (hl + 2.0 * (qlb * xb))
+        xk = min(max((e0 * a11 - a01 * e1) / det, _pick(k, l0, l1, l2)), _pick(k, u0, u1, u2))
+        xl = min(max((a00 * e1 - a01 * e0) / det, _pick(l_, l0, l1, l2)),
+                 _pick(l_, u0, u1, u2))
+        if b == 2:
+            x0, x1, x2 = xk, xl, xb
+        elif b == 1:
+            x0, x1, x2 = xk, xb, xl
+        else:
+            x0, x1, x2 = xb, xk, xl
+        best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22, x0, x1, x2), best)
+    return best, ill
+
+
 @_jit
 def _com_max(y: FloatArray, sgn: float, bt: FloatArray, bi: int) -> float:
     """``max_c sgn g(c)`` over body ``bi``'s COM box, ``g = y0 + yh . c + c^T Q c``.
@@ -198,71 +288,14 @@ def _com_max(y: FloatArray, sgn: float, bt: FloatArray, bi: int) -> float:
                 x2 = l2 if i2 == 0 else u2
                 best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
                                       x0, x1, x2), best)
-    # one free coordinate, the others at their bounds
-    if f0 and q00 < 0:
-        for i1 in range(n1):
-            x1 = l1 if i1 == 0 else u1
-            for i2 in range(n2):
-                x2 = l2 if i2 == 0 else u2
-                x0 = min(max((-0.5 * (h0 + 2.0 * (q01 * x1 + q02 * x2))) / q00, l0), u0)
-                best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
-                                      x0, x1, x2), best)
-    if f1 and q11 < 0:
-        for i0 in range(n0):
-            x0 = l0 if i0 == 0 else u0
-            for i2 in range(n2):
-                x2 = l2 if i2 == 0 else u2
-                x1 = min(max((-0.5 * (h1 + 2.0 * (q01 * x0 + q12 * x2))) / q11, l1), u1)
-                best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
-                                      x0, x1, x2), best)
-    if f2 and q22 < 0:
-        for i0 in range(n0):
-            x0 = l0 if i0 == 0 else u0
-            for i1 in range(n1):
-                x1 = l1 if i1 == 0 else u1
-                x2 = min(max((-0.5 * (h2 + 2.0 * (q02 * x0 + q12 * x1))) / q22, l2), u2)
-                best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
-                                      x0, x1, x2), best)
-    # two free coordinates, the third at its bounds
-    if f0 and f1 and q00 < 0 and q11 < 0:
-        det = q00 * q11 - q01 * q01
-        if abs(det) <= ILL_CONDITIONED * (abs(q00 * q11) + q01 * q01):
-            ill = True
-        if det > 0:
-            for i2 in range(n2):
-                x2 = l2 if i2 == 0 else u2
-                e0 = -0.5 * (h0 + 2.0 * (q02 * x2))
-                e1 = -0.5 * (h1 + 2.0 * (q12 * x2))
-                x0 = min(max((e0 * q11 - q01 * e1) / det, l0), u0)
-                x1 = min(max((q00 * e1 - q01 * e0) / det, l1), u1)
-                best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
-                                      x0, x1, x2), best)
-    if f0 and f2 and q00 < 0 and q22 < 0:
-        det = q00 * q22 - q02 * q02
-        if abs(det) <= ILL_CONDITIONED * (abs(q00 * q22) + q02 * q02):
-            ill = True
-        if det > 0:
-            for i1 in range(n1):
-                x1 = l1 if i1 == 0 else u1
-                e0 = -0.5 * (h0 + 2.0 * (q01 * x1))
-                e2 = -0.5 * (h2 + 2.0 * (q12 * x1))
-                x0 = min(max((e0 * q22 - q02 * e2) / det, l0), u0)
-                x2 = min(max((q00 * e2 - q02 * e0) / det, l2), u2)
-                best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
-                                      x0, x1, x2), best)
-    if f1 and f2 and q11 < 0 and q22 < 0:
-        det = q11 * q22 - q12 * q12
-        if abs(det) <= ILL_CONDITIONED * (abs(q11 * q22) + q12 * q12):
-            ill = True
-        if det > 0:
-            for i0 in range(n0):
-                x0 = l0 if i0 == 0 else u0
-                e1 = -0.5 * (h1 + 2.0 * (q01 * x0))
-                e2 = -0.5 * (h2 + 2.0 * (q02 * x0))
-                x1 = min(max((e1 * q22 - q12 * e2) / det, l1), u1)
-                x2 = min(max((q11 * e2 - q12 * e1) / det, l2), u2)
-                best = _better(_qform(ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
-                                      x0, x1, x2), best)
+    # one free coordinate k, the others at their bounds; then two free, the third (b) at
+    # its bounds
+    for k in range(3):
+        best = _edge_max(best, k, ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
+                         l0, u0, l1, u1, l2, u2, f0, f1, f2)
+    for b in (2, 1, 0):
+        best, ill = _face_max(best, ill, b, ym, h0, h1, h2, q00, q01, q02, q11, q12, q22,
+                              l0, u0, l1, u1, l2, u2, f0, f1, f2)
     # all three free
     if f0 and f1 and f2 and q00 < 0 and q11 < 0 and q22 < 0:
         m00, m01, m02, m11, m12, m22 = q00, q01, q02, q11, q12, q22
@@ -540,7 +573,7 @@ def _exact_kernel(
     vl = np.empty((n, 3))
     yrow = np.empty(10)
     yv = np.empty((nb, 10))
-    yb = np.empty((nb, 10))
+    base_ys = np.empty((2, nb, 10))   # channels of the two attained vertices
     fixed = np.empty(max(kq, 1))
     contrib = np.empty(max(kq, 1))
     order = np.empty(max(kq, 1), dtype=np.int64)
@@ -883,21 +916,21 @@ def _exact_kernel(
                     dg = qc[i, s]
                     for bi in range(nb):
                         for e in range(10):
-                            yv[bi, e] = ys[bi, i, e]
+                            base_ys[side, bi, e] = ys[bi, i, e]
                     for c in range(kq):
                         j = qdd_joints[c]
                         st = sgn * fixed[c] * qr[j, s]
                         rv += st * drest[c, i]
                         for bi in range(nb):
                             for e in range(10):
-                                yv[bi, e] += st * dys[c, bi, i, e]
+                                base_ys[side, bi, e] += st * dys[c, bi, i, e]
                         if j == i:
                             dg += st
                     ra, rb_ = rotor[i, 0] * dg, rotor[i, 1] * dg
                     val = rv + (max(ra, rb_) if side == 0 else min(ra, rb_))
                     for bi in range(nb):
                         for e in range(10):
-                            yrow[e] = yv[bi, e]
+                            yrow[e] = base_ys[side, bi, e]
                         val = val + _body_ext(bi, yrow, side == 0, bt)
                     att[side] = val
                     base_rest[side] = rv
@@ -950,23 +983,13 @@ def _exact_kernel(
                         kcode = code_up if side == 0 else code_lo
                         best_v = known
                         best_c = kcode
-                        # the base vertex's channels again (yb)
-                        for bi in range(nb):
-                            for e in range(10):
-                                yb[bi, e] = ys[bi, i, e]
-                        for c in range(kq):
-                            j = qdd_joints[c]
-                            st = orient * fixed[c] * qr[j, s]
-                            for bi in range(nb):
-                                for e in range(10):
-                                    yb[bi, e] += st * dys[c, bi, i, e]
                         for combo in range(1, 1 << n_enum):
                             rv = base_rest[side]
                             dg = base_diag[side]
                             code = kcode
                             for bi in range(nb):
                                 for e in range(10):
-                                    yv[bi, e] = yb[bi, e]
+                                    yv[bi, e] = base_ys[side, bi, e]
                             for c in range(kq):
                                 if not enum[c] or ((combo >> rank[c]) & 1) == 0:
                                     continue

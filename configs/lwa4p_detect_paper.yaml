@@ -1,4 +1,6 @@
-# Schunk LWA-4P, the detection set-up of the paper (sec. IV-B):
+# Schunk LWA-4P, the detection set-up of the paper (sec. IV-B), in the paper's per-sample
+# form (eq. 20: an acceleration interval at every sample). configs/lwa4p_detect.yaml is the
+# same robot and box in iacli's default, acceleration-free momentum form.
 # static (Coulomb) friction 70-130 % of nominal; link 6 mass and inertia 100-200 % of
 # nominal; link 6 COM -4.2..+4.2 cm around the nominal COM (each axis). Other links nominal.
 # Numbers: ../shared/reference/lwa4p-facts.md sec. 3 (2017 papers' module database).
@@ -43,6 +45,7 @@ uncertainty:
       inertia: {scale: [1.0, 2.0]}
 
 detection:
+  form: per_sample                             # eq. (20), the paper's detector
   signal: current                              # the LWA-4P logs motor currents (A)
   filter: {type: lowpass, order: 1, cutoff_hz: 10}
   merge_gap: 0.05                              # s

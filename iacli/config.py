@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -96,7 +96,15 @@ class JointTerms:
     disturbance: tuple[Interval, ...]
     """[d], N·m."""
     acceleration_error: tuple[Interval, ...]
-    """[delta_qdd] of eq. (20), rad/s^2."""
+    """[delta_qdd] of eq. (20), rad/s^2 (the per-sample form only)."""
+    velocity_error: tuple[Interval, ...] = ()
+    """Measured velocity minus the true one, rad/s (the momentum form); empty: 0."""
+
+    def velocity_error_bound(self) -> tuple[float, ...]:
+        """``max(-lo, hi)`` per joint (rad/s), 0 where not configured."""
+        if not self.velocity_error:
+            return tuple(0.0 for _ in self.disturbance)
+        return tuple(max(-iv.lo, iv.hi, 0.0) for iv in self.velocity_error)
 
 
 @dataclass(frozen=True)
@@ -169,12 +177,20 @@ class DetectionSpec:
     events closer than this are merged. ``max_step``: a time step (s) above which the
     stream is treated as interrupted (the filter restarts); ``None``: ``gap_factor`` x
     the median step. ``max_joint_age`` s: with JointState messages carrying subsets of the
-    joints, a joint's last value is used for at most this long.
+    joints, a joint's last value is used for at most this long. ``form`` and
+    ``effort_timing``: see the fields.
     """
 
     signal: str = "torque"
     acceleration: str = "auto"
     filter: FilterSpec = field(default_factory=FilterSpec)
+    form: str = "auto"
+    """``"momentum"`` (acceleration-free, filtered generalised momentum), ``"per_sample"``
+    (the paper's eq. 20 with an acceleration interval) or ``"auto"`` (momentum when the log
+    has measured velocities)."""
+    effort_timing: str = "sampled"
+    """``"sampled"``: the effort is measured at its sample's time; ``"held"``: the effort
+    logged at a sample is a command held until the next sample (momentum form)."""
     joint_states_topic: str | None = None
     controller_topic: str | None = None
     time_source: str = "header"
@@ -407,7 +423,7 @@ def _payloads(ctx: _Ctx, obj: Any, key: str, info: UrdfInfo) -> tuple[Payload, .
 
 
 TOP_KEYS = ("robot", "limits", "motors", "friction", "disturbance", "acceleration_error",
-            "uncertainty", "trajectory", "detection")
+            "velocity_error", "uncertainty", "trajectory", "detection")
 
 
 def _choice(ctx: _Ctx, m: dict[str, Any], key: str, full: str, allowed: tuple[str, ...],
@@ -459,7 +475,8 @@ def _detection(ctx: _Ctx, obj: Any, tpa: tuple[Interval, ...] | None) -> Detecti
         return DetectionSpec()
     key = "detection"
     m = ctx.mapping(obj, key, ("signal", "acceleration", "filter", "topics", "time_source",
-                               "merge_gap", "gap_factor", "max_step", "max_joint_age"))
+                               "merge_gap", "gap_factor", "max_step", "max_joint_age", "form",
+                               "effort_timing"))
     signal = _choice(ctx, m, "signal", f"{key}.signal", ("torque", "current"), "torque")
     if signal == "current" and tpa is None:
         raise ctx.fail("motors.torque_per_amp", "missing, needed by detection.signal: current")
@@ -485,7 +502,10 @@ def _detection(ctx: _Ctx, obj: Any, tpa: tuple[Interval, ...] | None) -> Detecti
     max_step = (None if m.get("max_step") is None
                 else _positive(ctx, m["max_step"], f"{key}.max_step"))
     max_age = _positive(ctx, m.get("max_joint_age", 0.1), f"{key}.max_joint_age")
-    return DetectionSpec(signal, accel, _filter(ctx, m.get("filter")),
+    form = _choice(ctx, m, "form", f"{key}.form", ("auto", "momentum", "per_sample"), "auto")
+    timing = _choice(ctx, m, "effort_timing", f"{key}.effort_timing", ("sampled", "held"),
+                     "sampled")
+    return DetectionSpec(signal, accel, _filter(ctx, m.get("filter")), form, timing,
                          topics.get("joint_states"), controller, time_source, merge_gap,
                          gap_factor, max_step, max_age)
 
@@ -656,7 +676,16 @@ def parse_config(data: Any, path: Path) -> Config:
         disturbance=jmap(top.get("disturbance"), "disturbance", zeros()) or zeros(),
         acceleration_error=jmap(top.get("acceleration_error"), "acceleration_error",
                                 zeros()) or zeros(),
+        velocity_error=jmap(top.get("velocity_error"), "velocity_error", zeros()) or zeros(),
     )
+    # a plain number e is the bound of a symmetric error: [-e, e]
+    terms = replace(terms, velocity_error=tuple(
+        Interval(-abs(iv.lo), abs(iv.lo)) if iv.lo == iv.hi else iv
+        for iv in terms.velocity_error))
+    for j, iv in zip(joints, terms.velocity_error, strict=True):
+        if not iv.lo <= 0.0 <= iv.hi:
+            raise ctx.fail(f"velocity_error.{j}", f"expected an interval around 0 (a "
+                           f"measurement error), got {iv}")
     unc = ctx.mapping(top.get("uncertainty"), "uncertainty", ("links", "payload"))
     links_m = ctx.mapping(unc.get("links"), "uncertainty.links")
     links = []

@@ -123,6 +123,8 @@ def dump_config(cfg: Config, path: Path, *, header: Sequence[str] = (),
         w.joint_map(1, name, f"friction.{name}", joints, getattr(t, name))
     w.joint_map(0, "disturbance", "disturbance", joints, t.disturbance)
     w.joint_map(0, "acceleration_error", "acceleration_error", joints, t.acceleration_error)
+    if t.velocity_error:
+        w.joint_map(0, "velocity_error", "velocity_error", joints, t.velocity_error)
     if cfg.links or cfg.payloads:
         w.line(0, "uncertainty:")
     if cfg.links:
@@ -180,6 +182,8 @@ def dump_config(cfg: Config, path: Path, *, header: Sequence[str] = (),
     w.line(0, "detection:")
     w.line(1, f"signal: {d.signal}")
     w.line(1, f"acceleration: {d.acceleration}")
+    w.line(1, f"form: {d.form}")
+    w.line(1, f"effort_timing: {d.effort_timing}")
     f = d.filter
     if f.kind == "none":
         w.line(1, "filter: {type: none}", "detection.filter")

@@ -30,7 +30,7 @@ Measurement
 Self-checks (``truth["checks"]``, free-motion samples)
     * ``accel_error_*``: ``|qdd_true(t_k+) - qdd_d(t_k)|`` against ``acceleration_error``.
       With a nominal-model controller this cannot hold near a velocity reversal or a start
-      from rest: the Coulomb mismatch (±30 % of ``F_c1`` in configs/lwa4p_detect.yaml)
+      from rest: the Coulomb mismatch (±30 % of ``F_c1`` in configs/lwa4p_detect_paper.yaml)
       flips sign with the velocity faster than a 2 ms feedback loop can follow: the error reaches
       ~1-2 rad/s^2 for a few tens of ms. The flagged check therefore covers the *settled*
       samples (no joint inside its zero-velocity band within ``reversal_window``).

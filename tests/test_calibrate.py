@@ -279,7 +279,7 @@ def test_inertia_about_com_encloses() -> None:
         assert np.all(encl[:, 0] <= ic) and np.all(ic <= encl[:, 1])
 
 
-@pytest.mark.parametrize("name", ["lwa4p_detect.yaml", "lwa4p_payload.yaml",
+@pytest.mark.parametrize("name", ["lwa4p_detect_paper.yaml", "lwa4p_payload.yaml",
                                   "lwa4p_guess.yaml"])
 def test_dump_config_round_trip(tmp_path: Path, name: str) -> None:
     cfg = load_config(ROOT / "configs" / name)

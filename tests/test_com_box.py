@@ -66,7 +66,8 @@ def _mp_max(y: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> mp.mpf:
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
 def test_com_max_sound_on_ill_conditioned_quadratics(backend: str) -> None:
     """Both implementations: numpy's ``exact._com_max`` and the compiled kernel's."""
-    body0 = build_model(load_config(ROOT / "configs" / "lwa4p_detect.yaml")).uncertain_bodies[0]
+    cfg = load_config(ROOT / "configs" / "lwa4p_detect_paper.yaml")
+    body0 = build_model(cfg).uncertain_bodies[0]
     rng = np.random.default_rng(5)
     under = exact_ok = well = 0
     for _ in range(120):
@@ -107,7 +108,8 @@ def test_compiled_com_max_exact_on_random_boxes() -> None:
     uncertain axes: never below the maximum; exact to 1e-12 of the scale where ``Q`` is
     well conditioned (a singular ``Q`` may meet an ill-conditioned KKT system, whose
     sound centred-form fallback is not exact)."""
-    body0 = build_model(load_config(ROOT / "configs" / "lwa4p_detect.yaml")).uncertain_bodies[0]
+    cfg = load_config(ROOT / "configs" / "lwa4p_detect_paper.yaml")
+    body0 = build_model(cfg).uncertain_bodies[0]
     rng = np.random.default_rng(9)
     exact = 0
     for case in range(300):

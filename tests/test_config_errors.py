@@ -170,7 +170,7 @@ MUTATIONS = [
     pytest.param(
         lambda d: set_in(d, "colour", "red"), "colour",
         "unknown key (allowed: robot, limits, motors, friction, disturbance, "
-        "acceleration_error, uncertainty, trajectory, detection)",
+        "acceleration_error, velocity_error, uncertainty, trajectory, detection)",
         id="unknown-top-level-key"),
     pytest.param(
         lambda d: set_in(d, "detection.signal", "voltage"), "detection.signal",

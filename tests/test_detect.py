@@ -25,7 +25,7 @@ DT = 0.002
 
 
 def _cfg(filter_spec: FilterSpec | None = None, **det: Any) -> Config:
-    cfg = load_config(ROOT / "configs" / "lwa4p_detect.yaml")
+    cfg = load_config(ROOT / "configs" / "lwa4p_detect_paper.yaml")
     d = dataclasses.replace(cfg.detection, **det)
     if filter_spec is not None:
         d = dataclasses.replace(d, filter=filter_spec)

@@ -18,7 +18,9 @@ from iacli.dynamics.model import build_model
 from iacli.logs.write import write_log
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "configs" / "lwa4p_detect.yaml"
+# the synthetic logs of test_detect (acceleration within acceleration_error of the desired
+# one, not the derivative of the logged velocity) are per-sample-form logs
+CONFIG = ROOT / "configs" / "lwa4p_detect_paper.yaml"
 runner = CliRunner()
 
 

@@ -43,7 +43,7 @@ def test_every_config_key_is_documented() -> None:
             "link", "name", "type", "q0", "qf", "duration", "waypoints", "durations",
             "samples", "dt", "velocity", "acceleration", *config.INERTIA_KEYS,
             "signal", "filter", "topics", "time_source", "merge_gap", "gap_factor", "max_step",
-            "max_joint_age",
+            "max_joint_age", "form", "effort_timing",
             "order", "cutoff_hz", "window_s", "joint_states", "controller"]
     spans = " ".join(re.findall(r"`([^`]+)`", doc))
     missing = [k for k in keys if not re.search(rf"(?<![\w]){k}(?![\w])", spans)]

@@ -193,13 +193,13 @@ def _configs(tmp: Path) -> dict[str, Path]:
         })
     return {
         "lwa4p_payload": ROOT / "configs" / "lwa4p_payload.yaml",
-        "lwa4p_detect": ROOT / "configs" / "lwa4p_detect.yaml",
+        "lwa4p_detect_paper": ROOT / "configs" / "lwa4p_detect_paper.yaml",
         "chain": chain,
     }
 
 
 @pytest.mark.parametrize("interval_qdd", [False, True])
-@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect", "chain"])
+@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect_paper", "chain"])
 def test_containment(tmp_path: Path, name: str, interval_qdd: bool) -> None:
     """>= 1e5 sampled parameter vectors (half at box vertices): 0 torques outside, for
     both methods; with interval qdd the true acceleration is sampled in its box too."""
@@ -262,7 +262,7 @@ def test_regressor_truth_matches_rnea(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("backend", ["compiled", "numpy"])
 @pytest.mark.parametrize("interval_qdd", [False, True])
-@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect", "chain"])
+@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect_paper", "chain"])
 def test_exact_bounds_are_attained(tmp_path: Path, name: str, interval_qdd: bool,
                                    backend: str) -> None:
     """The arg-max / arg-min parameters (inside the box) reproduce every bound through
@@ -301,7 +301,7 @@ def test_exact_bounds_are_attained(tmp_path: Path, name: str, interval_qdd: bool
 
 
 @pytest.mark.parametrize("backend", ["compiled", "numpy"])
-@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect", "chain"])
+@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect_paper", "chain"])
 def test_interval_qdd_tolerance(tmp_path: Path, name: str, backend: str) -> None:
     """Default interval-qdd bounds: never inside the exact ones, at most 1 % of the width
     outside them; rows reported exact are exact."""

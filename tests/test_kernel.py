@@ -73,7 +73,7 @@ def _check_tighter(model: RobotModel, q: np.ndarray, qd: np.ndarray, lo: np.ndar
     return len(samples)
 
 
-@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect", "chain"])
+@pytest.mark.parametrize("name", ["lwa4p_payload", "lwa4p_detect_paper", "chain"])
 @pytest.mark.parametrize("interval", [False, True])
 def test_kernel_matches_numpy(tmp_path: Path, name: str, interval: bool) -> None:
     model = build_model(load_config(_configs(tmp_path)[name]))
@@ -128,7 +128,7 @@ def test_kernel_matches_numpy_on_varied_chains(tmp_path: Path) -> None:
 
 
 def test_kernel_without_uncertain_bodies(tmp_path: Path) -> None:
-    model = build_model(load_config(_configs(tmp_path)["lwa4p_detect"])).nominal_model()
+    model = build_model(load_config(_configs(tmp_path)["lwa4p_detect_paper"])).nominal_model()
     assert not model.uncertain_bodies
     rng = np.random.default_rng(4)
     q, qd, qdd = (a.T.copy() for a in random_motion(rng, 100, model.n))
@@ -208,7 +208,7 @@ def test_too_many_uncertain_accelerations_are_refused(tmp_path: Path) -> None:
 
 def test_pack_follows_in_place_changes(tmp_path: Path) -> None:
     """The packed copy of a model is rebuilt when its arrays are changed in place."""
-    model = build_model(load_config(_configs(tmp_path)["lwa4p_detect"]))
+    model = build_model(load_config(_configs(tmp_path)["lwa4p_detect_paper"]))
     rng = np.random.default_rng(2)
     q, qd, qdd = (a.T.copy() for a in random_motion(rng, 20, model.n))
     exact_bounds(model, q, qd, qdd, qdd)

@@ -2,7 +2,7 @@
 
 An independent recursive Newton-Euler in mpmath (``mp.dps = 50``) is written here from
 the :class:`~iacli.dynamics.model.Chain` description (validated against
-``pinocchio.rnea``). For the detection set-up ``configs/lwa4p_detect.yaml`` and random
+``pinocchio.rnea``). For the detection set-up ``configs/lwa4p_detect_paper.yaml`` and random
 samples ``(q, qd, qdd)``, true torques are computed at parameter points of the declared
 box (uncertain body ``arm_6_link``: mass, COM, inertia scale; joint terms: rotor inertia,
 viscous, Coulomb of eq. 21, disturbance) and at accelerations in the declared
@@ -46,7 +46,7 @@ from iacli.dynamics.spatial import six_from_sym
 pin = pytest.importorskip("pinocchio")
 
 mp.dps = 50
-CONFIG = Path(__file__).parents[1] / "configs" / "lwa4p_detect.yaml"
+CONFIG = Path(__file__).parents[1] / "configs" / "lwa4p_detect_paper.yaml"
 UNCERTAIN = "arm_6_link"
 T_SAMPLES = 30
 N_RANDOM_VERTICES = 8

@@ -35,7 +35,7 @@ PUSH = Collision("push", 4.5, 6.5, (0.0, 0.0, -25.0, 20.0, 0.0, 0.0), ramp=0.25)
 
 @pytest.fixture(scope="module")
 def cfg() -> Config:
-    return load_config(ROOT / "configs" / "lwa4p_detect.yaml")
+    return load_config(ROOT / "configs" / "lwa4p_detect_paper.yaml")
 
 
 @pytest.fixture(scope="module")

@@ -131,7 +131,7 @@ def collect(model: RobotModel, paths: list[Path]) -> CalibrationData:
     from iacli.logs import open_log
 
     cfg = model.config
-    det = Detector(model, "exact", jobs=1)
+    det = Detector(model, "exact", jobs=1, form="per_sample")
     k = torque_constant(cfg)
     parts: dict[str, list[FloatArray]] = {f: [] for f in ("t", "q", "qd", "qdd", "tau")}
     logs: list[LogSamples] = []

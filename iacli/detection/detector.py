@@ -90,6 +90,13 @@ class DetectionResult:
     width_mean: list[float] = field(default_factory=list)
     width_min: list[float] = field(default_factory=list)
     accel_noise: list[float] | None = None
+    velocity_noise: list[float] | None = None
+    """Momentum form: robust estimate of the measured velocity's noise (1 sigma, rad/s)."""
+    form: str = "per_sample"
+    """``"momentum"`` or ``"per_sample"``: the form the envelope was computed in."""
+    width_share: dict[str, list[float]] = field(default_factory=dict)
+    """Momentum form: mean half-width per term and joint (N·m): parameters, disturbance,
+    friction band, velocity error, rounding."""
     warnings: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
     duration_s: float = 0.0
@@ -167,14 +174,19 @@ class PreparedBlock:
 class Detector:
     """Streams logs through the envelope, the filter and the event builder.
 
-    ``model``: built from the config; ``method`` ``"exact"`` or ``"ianea"``; ``jobs`` > 1
-    computes envelopes of consecutive chunks in worker processes (same results; started
-    from the second chunk on); ``jobs=0``: one per available CPU.
+    ``model``: built from the config; ``method`` ``"exact"`` or ``"ianea"`` (the per-sample
+    form); ``jobs`` > 1 computes per-sample envelopes of consecutive chunks in worker
+    processes (same results; started from the second chunk on); ``jobs=0``: one per
+    available CPU. ``form``: overrides ``detection.form`` (``"momentum"``,
+    ``"per_sample"`` or ``"auto"``).
     """
 
     def __init__(self, model: RobotModel, method: str = "exact", jobs: int = 1,
-                 chunk: int = 16384) -> None:
+                 chunk: int = 16384, form: str | None = None) -> None:
         self.model = model
+        if form not in (None, "auto", "momentum", "per_sample"):
+            raise ValueError(f"form: expected auto, momentum or per_sample, got {form!r}")
+        self.form = form or model.config.detection.form
         self.cfg: Config = model.config
         self.spec = self.cfg.detection
         self.method = method
@@ -281,10 +293,22 @@ class Detector:
             if progress is not None:
                 progress(res.samples)
 
+        mom: _MomentumRun | None = None
+        form = ""
         try:
             for chunk in reader.chunks(self.chunk):
-                p = self._prepare(chunk, state, res)
+                if not form:
+                    form = self._form(chunk)
+                    res.form = form
+                p = self._prepare(chunk, state, res, need_qdd=form == "per_sample")
                 if p is None:
+                    continue
+                if form == "momentum":
+                    if mom is None:
+                        mom = _MomentumRun(self, state, res, builder, sinks)
+                    mom.push(p)
+                    if progress is not None:
+                        progress(res.samples)
                     continue
                 pending.append((p, envelope(p)))
                 while len(pending) > self.jobs:
@@ -294,11 +318,21 @@ class Detector:
         finally:
             if pool is not None:
                 pool.shutdown(cancel_futures=True)
+        if mom is not None:
+            width_sum, width_min = mom.width_sum, mom.width_min
+            first_t, last_t = mom.first_t, mom.last_t
+            res.width_share = {k: (v / max(1, res.samples)).tolist()
+                               for k, v in mom.share_sum.items()}
         if res.samples == 0:
             raise LogError(f"{res.path}: no usable samples (read {reader.report.samples}; "
                            f"skipped: {_fmt_skips(reader.report.skipped) or 'none'})")
         res.events = builder.finish()
-        res.acceleration_source = state.source or "none"
+        res.acceleration_source = (state.source or "none") if form != "momentum" else "none"
+        if form == "momentum" and any(iv.lo != 0 or iv.hi != 0
+                                      for iv in self.cfg.terms.acceleration_error):
+            res.warnings.append("acceleration_error is declared but not used: the momentum "
+                                "form needs no acceleration (detection.form: per_sample "
+                                "uses it)")
         res.interruptions = state.interruptions
         if res.samples:
             res.width_mean = (width_sum / res.samples).tolist()
@@ -306,7 +340,7 @@ class Detector:
             res.duration_s = last_t - first_t
             res.t_first = first_t
         res.accel_noise = state.noise_estimate()
-        self._noise_warning(res)
+        self._noise_warning(res, state.median_step())
         note = reader.report.unit_note.lower()
         if note:
             says_current = "current" in note.split(";")[0]
@@ -353,7 +387,21 @@ class Detector:
 
     # ------------------------------------------------------------------ internals
 
-    def _noise_warning(self, res: DetectionResult) -> None:
+    def _noise_warning(self, res: DetectionResult, step: float = math.nan) -> None:
+        if res.form == "momentum":
+            if res.accel_noise is not None and math.isfinite(step):
+                # the estimate is of the difference quotient: sqrt(2) s / dt
+                res.velocity_noise = [x * step / math.sqrt(2.0) for x in res.accel_noise]
+                res.accel_noise = None
+                eps = self.cfg.terms.velocity_error_bound()
+                for name, sig, e in zip(self.cfg.joints, res.velocity_noise, eps,
+                                        strict=True):
+                    if sig > 0.8 * e:
+                        res.warnings.append(
+                            f"{name}: the measured velocity has noise ~{sig:.3g} rad/s "
+                            f"(1 sigma), close to or above velocity_error ({e:g} rad/s): "
+                            "false alarms are possible; declare velocity_error")
+            return
         if res.accel_noise is None or res.acceleration_source == "desired_acceleration":
             return
         err = self.cfg.terms.acceleration_error
@@ -366,8 +414,18 @@ class Detector:
                     f"({err[j]}): false alarms are possible; widen acceleration_error or log "
                     f"desired accelerations")
 
-    def _prepare(self, chunk: LogChunk, st: _StreamState, res: DetectionResult
-                 ) -> PreparedBlock | None:
+    def _form(self, chunk: LogChunk) -> str:
+        """The envelope form for this log: ``detection.form``, ``auto`` resolved from the
+        first chunk (momentum when the log carries measured velocities)."""
+        form = self.form
+        if form == "auto":
+            vel = np.asarray(chunk.velocity, float)
+            form = "momentum" if vel.size and not np.isnan(vel).all() else "per_sample"
+        log.info("envelope form: %s", form)
+        return form
+
+    def _prepare(self, chunk: LogChunk, st: _StreamState, res: DetectionResult,
+                 need_qdd: bool = True) -> PreparedBlock | None:
         t = np.asarray(chunk.t, float)
         if t.size == 0:
             return None
@@ -411,8 +469,10 @@ class Detector:
             dq = _backward_diff(q, st.last_q, dt, restart)
             qd = np.where(np.isnan(qd), dq, qd)
         st.last_q = q[-1].copy()
-        src = self._source(chunk, st, res.path)
-        if src == "desired_acceleration":
+        src = self._source(chunk, st, res.path) if need_qdd else "none"
+        if not need_qdd:
+            qdd = np.zeros_like(qd)
+        elif src == "desired_acceleration":
             qdd = np.asarray(arrays["desired_acceleration"], float)
         else:
             dv = arrays["desired_velocity"]
@@ -476,6 +536,80 @@ class Detector:
             st.source = "measured_velocity"
         log.info("acceleration source: %s", st.source)
         return st.source
+
+
+class _MomentumRun:
+    """The momentum-form path of :meth:`Detector.run`: one
+    :class:`~iacli.detection.momentum.MomentumEnvelope` per log, restarted (zero filter
+    state) at every interruption or skipped sample."""
+
+    def __init__(self, det: Detector, state: _StreamState, res: DetectionResult,
+                 builder: EventBuilder, sinks: tuple[BlockSink, ...]) -> None:
+        from iacli.detection.momentum import SHARES, MomentumEnvelope
+
+        try:
+            fs = state.rate()
+        except LogError as err:
+            raise LogError(f"{res.path}: {err}") from None
+        cfg = det.cfg
+        self.env = MomentumEnvelope(det.model, det.spec.filter, fs, det.unit,
+                                    det.spec.effort_timing,
+                                    np.array(cfg.terms.velocity_error_bound()))
+        self.res, self.builder, self.sinks, self.state = res, builder, sinks, state
+        n = cfg.n
+        self.width_sum = np.zeros(n)
+        self.width_min = np.full(n, np.inf)
+        self.share_sum = {k: np.zeros(n) for k in SHARES}
+        self.first_t = self.last_t = math.nan
+        h = self.env.filt.h
+        res.filter = {**vars(det.spec.filter), "sample_rate_hz": fs, "taps": len(h),
+                      "nonnegative_response": self.env.filt.nonneg,
+                      "delay_s": self.env.delay_samples / fs, "form": "momentum",
+                      "effort_timing": det.spec.effort_timing,
+                      "initial_state": "zero at every segment start"}
+
+    def push(self, p: PreparedBlock) -> None:
+        if self.state.pending_filter_restart:
+            p.restart[0] = True
+            self.state.pending_filter_restart = False
+        self.state.note_noise(p.qd, np.diff(p.t, prepend=math.nan), p.restart)
+        rows = self.env.rows(p.q, p.qd, p.effort)
+        if not rows.finite.all():
+            # e.g. an absurd measured velocity: drop, restart the recursion after it
+            bad = ~rows.finite
+            Detector._skip(self.state, self.res, "non-finite envelope", bad, p.t, p.index)
+            restart = p.restart | np.concatenate([[False], bad[:-1]])
+            keep = np.flatnonzero(rows.finite)
+            rows = rows.take(keep)
+            p = PreparedBlock(p.t[keep], p.index[keep], p.q[keep], p.qd[keep], p.qdd[keep],
+                              p.effort[keep], restart[keep])
+            if bad[-1]:
+                self.state.pending_filter_restart = True
+            if p.t.size == 0:
+                return
+        cuts = [0, *np.flatnonzero(p.restart).tolist(), len(p.t)]
+        for a, b in itertools.pairwise(cuts):
+            if b <= a:
+                continue
+            if p.restart[a]:
+                self.env.reset()
+            sl = slice(a, b)
+            mb = self.env.push_rows(p.t[sl], rows.take(sl))
+            excess = self.builder.push(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
+                                       mb.nominal)
+            blk = DetectedBlock(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
+                                mb.nominal, excess)
+            for s in self.sinks:
+                s.push(blk)
+            w = mb.upper - mb.lower
+            self.width_sum += w.sum(axis=0)
+            self.width_min = np.minimum(self.width_min, w.min(axis=0))
+            for k, v in mb.shares.items():
+                self.share_sum[k] += v.sum(axis=0)
+        self.res.samples += len(p.t)
+        if math.isnan(self.first_t):
+            self.first_t = float(p.t[0])
+        self.last_t = float(p.t[-1])
 
 
 def _fmt_skips(skipped: dict[str, int]) -> str:

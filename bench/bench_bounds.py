@@ -3,7 +3,7 @@
     python bench/bench_bounds.py [--samples 100000] [--repeat 3]
 
 Prints, for T samples: us/sample of ``exact`` (point qdd: configs/lwa4p_payload.yaml;
-interval qdd: configs/lwa4p_detect.yaml, whose acceleration error makes qdd an interval)
+interval qdd: configs/lwa4p_detect_paper.yaml, whose acceleration error makes qdd an interval)
 and of ``ianea`` (both cases); in the same run, us/sample of a Python loop over
 ``pinocchio.rnea`` (nominal model), and the ratios to it; then the mean and max width
 ratio ianea / exact per joint. ``exact`` runs the compiled kernel (the default backend); the
@@ -51,7 +51,7 @@ def main() -> None:
     args = ap.parse_args()
     t = args.samples
     payload = build_model(load_config(ROOT / "configs" / "lwa4p_payload.yaml"))
-    detect = build_model(load_config(ROOT / "configs" / "lwa4p_detect.yaml"))
+    detect = build_model(load_config(ROOT / "configs" / "lwa4p_detect_paper.yaml"))
     n = payload.n
     q, qd, qdd = motion(t, n)
 
@@ -69,9 +69,9 @@ def main() -> None:
         ("exact, point qdd (lwa4p_payload)", payload, "exact", "compiled"),
         ("  same, numpy backend", payload, "exact", "numpy"),
         ("ianea, point qdd (lwa4p_payload)", payload, "ianea", "compiled"),
-        ("exact, interval qdd +-0.2 (lwa4p_detect)", detect, "exact", "compiled"),
+        ("exact, interval qdd +-0.2 (lwa4p_detect_paper)", detect, "exact", "compiled"),
         ("  same, numpy backend", detect, "exact", "numpy"),
-        ("ianea, interval qdd +-0.2 (lwa4p_detect)", detect, "ianea", "compiled"),
+        ("ianea, interval qdd +-0.2 (lwa4p_detect_paper)", detect, "ianea", "compiled"),
     ]
     envs = {}
     for label, model, method, backend in cases:
@@ -98,7 +98,7 @@ def main() -> None:
     print("\nwidth ratio ianea / exact per joint: mean (over samples), median, max; samples")
     print("where the exact width is below 1e-6 of that joint's largest exact width are")
     print("left out of mean/median/max (IANEA's width there is pure over-estimation):")
-    for tag in ("point qdd (lwa4p_payload)", "interval qdd +-0.2 (lwa4p_detect)"):
+    for tag in ("point qdd (lwa4p_payload)", "interval qdd +-0.2 (lwa4p_detect_paper)"):
         ex = envs[f"exact, {tag}"]
         ia = envs[f"ianea, {tag}"]
         w_ex = ex.upper - ex.lower  # type: ignore[attr-defined]

@@ -2,7 +2,7 @@
 
     python scripts/make_detect_samples.py [--out DIR] [--formats csv,mcap,ros1,ros2-mcap]
 
-Simulates the Schunk LWA-4P of configs/lwa4p_detect.yaml (iacli.simulation) carrying a
+Simulates the Schunk LWA-4P of configs/lwa4p_detect_paper.yaml (iacli.simulation) carrying a
 payload inside the box (link 6: 2.8 kg in total as in the paper's sec. IV-B, COM 3 cm
 further along the flange axis, inertia 180 %), 10 s at 2 ms, the log clock starting at
 t0 = 1 s (ROS stamps must be > 0):
@@ -35,7 +35,7 @@ from iacli.simulation import SUFFIX, Collision, TrueParams, draw_true_params, wr
 
 log = logging.getLogger("make_detect_samples")
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "configs" / "lwa4p_detect.yaml"
+CONFIG = ROOT / "configs" / "lwa4p_detect_paper.yaml"
 OUT = ROOT / "samples" / "lwa4p" / "detect"
 SEED = 2017
 T0 = 1.0

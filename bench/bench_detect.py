@@ -34,6 +34,7 @@ from iacli.logs.write import write_log
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "lwa4p_detect.yaml"
+PAPER = ROOT / "configs" / "lwa4p_detect_paper.yaml"     # the per-sample form (eq. 20)
 DT = 0.002
 PERIOD = 10_000        # samples of one motion period (20 s)
 
@@ -154,15 +155,19 @@ def main() -> None:
     logs = ensure_logs(args.workdir, model, args.samples)
     print(f"\n{args.samples} samples, 6 joints, signal {cfg.detection.signal}, filter "
           f"{cfg.detection.filter.kind}; end to end (read + envelope + filter + events):")
+    paper = build_model(load_config(PAPER))
     for fmt, path in logs.items():
-        for method in ("exact", "ianea"):
-            for jobs in sorted({1, args.jobs}):
-                det = Detector(model, method, jobs)
+        for form, method in (("momentum", "exact"), ("per_sample", "exact"),
+                             ("per_sample", "ianea")):
+            # the momentum form runs in one process (its recursion is sequential)
+            for jobs in (sorted({1, args.jobs}) if form == "per_sample" else [1]):
+                det = Detector(model if form == "momentum" else paper, method, jobs,
+                               form=form)
                 t0 = time.perf_counter()
                 res = det.run(open_log(path, log_spec(cfg)))
                 dt = time.perf_counter() - t0
                 rate = res.samples / dt
-                print(f"  {fmt:<10} {method:<6} jobs {jobs}: {rate:10.0f} samples/s "
+                print(f"  {fmt:<10} {form:<10} {method:<6} jobs {jobs}: {rate:10.0f} samples/s "
                       f"({1e6 / rate:6.2f} us/sample = {1e6 / rate / base:5.2f} x rnea); "
                       f"events {len(res.events)}, samples {res.samples}")
     if not args.skip_memory:

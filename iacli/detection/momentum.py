@@ -64,6 +64,9 @@ TAIL = 1e-12
 """Truncation of the FIR kernels (``|h|``, ``|Dh|``): the omitted tail mass is below this
 fraction of ``sum |h|`` and is added, times the running maximum of the input."""
 
+ROWS_BLOCK = 1024
+"""Samples per piece when computing the per-sample rows (cache-sized temporaries)."""
+
 
 # --------------------------------------------------------------------------- filters
 
@@ -279,8 +282,13 @@ class MomentumEnvelope:
         for :meth:`push_rows`; ``finite`` (T,) marks the samples whose rows are all finite
         (a glitch can overflow them: the caller skips those and restarts after them)."""
         inv = self.inv
-        with np.errstate(all="ignore"):
-            cur = self._sample_rows(q[:, inv].T, qd[:, inv].T, effort[:, inv].T)
+        qm, qdm, em = q[:, inv].T, qd[:, inv].T, effort[:, inv].T
+        with np.errstate(all="ignore"):     # in cache-sized pieces
+            pieces = [self._sample_rows(qm[:, s:s + ROWS_BLOCK], qdm[:, s:s + ROWS_BLOCK],
+                                        em[:, s:s + ROWS_BLOCK])
+                      for s in range(0, max(1, q.shape[0]), ROWS_BLOCK)]
+        cur = (pieces[0] if len(pieces) == 1 else
+               {k: np.concatenate([pc[k] for pc in pieces], axis=1) for k in pieces[0]})
         finite = np.ones(q.shape[0], dtype=bool)
         for v in cur.values():
             finite &= np.isfinite(v).all(axis=0)

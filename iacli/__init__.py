@@ -23,9 +23,11 @@ from iacli.errors import (
     ConfigError,
     IacliError,
     InputShapeError,
+    InternalError,
     LogError,
     ModelError,
     TrajectoryError,
+    UsageError,
 )
 
 __version__ = "0.1.0"
@@ -38,11 +40,13 @@ __all__ = [
     "Envelope",
     "IacliError",
     "InputShapeError",
+    "InternalError",
     "LogError",
     "ModelError",
     "RobotModel",
     "Trajectory",
     "TrajectoryError",
+    "UsageError",
     "__version__",
     "build_model",
     "detect_logs",

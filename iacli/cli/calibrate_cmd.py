@@ -20,7 +20,7 @@ from iacli.cli.main import (
 
 def parse_margin(text: str) -> float:
     """``10%`` or ``0.1`` -> 0.1 (a bare number above 1 is refused as ambiguous)."""
-    from iacli.errors import ConfigError
+    from iacli.errors import UsageError
 
     s = text.strip()
     try:
@@ -29,13 +29,13 @@ def parse_margin(text: str) -> float:
         else:
             v = float(s)
             if v > 1:
-                raise ConfigError(f"--margin: {text!r} is ambiguous: write {s}% or "
+                raise UsageError(f"--margin: {text!r} is ambiguous: write {s}% or "
                                   f"{v / 100:g}")
     except ValueError:
-        raise ConfigError(f"--margin: expected a percentage like 10% or a fraction like "
+        raise UsageError(f"--margin: expected a percentage like 10% or a fraction like "
                           f"0.1, got {text!r}") from None
     if not (v >= 0 and v < 1e6):
-        raise ConfigError(f"--margin: must be >= 0, got {text!r}")
+        raise UsageError(f"--margin: must be >= 0, got {text!r}")
     return v
 
 
@@ -104,7 +104,7 @@ def calibrate(
     from iacli.calibration.calibrate import validate_options
     from iacli.calibration.evaluate import compare
     from iacli.config import load_config
-    from iacli.errors import ConfigError
+    from iacli.errors import LogError, UsageError
     from iacli.reports.calibrate_report import (
         ResidualBuffer,
         calibrated_yaml,
@@ -120,24 +120,24 @@ def calibrate(
     held = list(hold_out or [])
     for p in [*logs, *held]:
         if not p.exists():
-            raise ConfigError(f"{p}: log not found")
+            raise LogError(f"{p}: log not found")
     if out.exists() and out.is_dir():
-        raise ConfigError(f"{out}: --out must be a YAML file path, not a directory")
+        raise UsageError(f"{out}: --out must be a YAML file path, not a directory")
     if out.suffix.lower() not in (".yaml", ".yml"):
-        raise ConfigError(f"{out}: --out must end in .yaml or .yml")
+        raise UsageError(f"{out}: --out must end in .yaml or .yml")
     if out.resolve() == config.resolve():
-        raise ConfigError(f"{out}: --out would overwrite the declared config")
+        raise UsageError(f"{out}: --out would overwrite the declared config")
     rep_dir = report if report is not None else out.with_name(out.stem + "_report")
     if rep_dir.resolve() == out.resolve():
-        raise ConfigError(f"{rep_dir}: --report must differ from --out")
+        raise UsageError(f"{rep_dir}: --report must differ from --out")
     for p in [*logs, *held]:
         rp = p.resolve()
         for what, target in (("--out", out), ("--report", rep_dir)):
             t = target.resolve()
             if t == rp or (rp.is_dir() and t.is_relative_to(rp)):
-                raise ConfigError(f"{target}: {what} would overwrite the log {p}")
+                raise UsageError(f"{target}: {what} would overwrite the log {p}")
     if not out.parent.exists():
-        raise ConfigError(f"{out}: directory {out.parent} does not exist")
+        raise UsageError(f"{out}: directory {out.parent} does not exist")
     opts = CalibrationOptions(level=level, margin=m, friction=friction,
                               method=method.value, outliers=outliers,
                               outlier_threshold=outlier_sigma, noise=noise)
@@ -145,7 +145,7 @@ def calibrate(
     try:                                 # fail before the work, not after it
         rep_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ConfigError(f"{rep_dir}: cannot create the report directory "
+        raise UsageError(f"{rep_dir}: cannot create the report directory "
                           f"({exc.strerror or exc})") from None
     res = run_calibration(cfg, list(logs), opts)
     for w in res.warnings:

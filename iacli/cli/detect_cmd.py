@@ -17,8 +17,9 @@ from iacli.cli.main import (
     app,
     handle_errors,
 )
+from iacli.errors import EXIT_FOUND
 
-EXIT_COLLISION = 1
+EXIT_COLLISION = EXIT_FOUND
 
 
 class _Progress:
@@ -77,7 +78,7 @@ def detect(
     from iacli.config import load_config
     from iacli.detection.detector import Detector
     from iacli.dynamics.model import build_model
-    from iacli.errors import ConfigError
+    from iacli.errors import LogError, UsageError
     from iacli.reports.detect_report import (
         events_table,
         json_safe,
@@ -87,10 +88,10 @@ def detect(
 
     cfg = load_config(config)
     if out is not None and out.exists() and not out.is_dir():
-        raise ConfigError(f"{out}: --out must be a directory")
+        raise UsageError(f"{out}: --out must be a directory")
     for p in logs:
         if not p.exists():
-            raise ConfigError(f"{p}: log not found")
+            raise LogError(f"{p}: log not found")
     det = Detector(build_model(cfg), method.value, jobs)
     reports: list[dict[str, Any]] = []
     dirs: list[str] = []
@@ -166,11 +167,11 @@ def simulate(
     """
     _log_level(verbose)
     from iacli.config import load_config
-    from iacli.errors import ConfigError
+    from iacli.errors import UsageError
     from iacli.simulation import default_collisions, write_sample_set
 
     if params not in ("random", "vertex", "nominal"):
-        raise ConfigError(f"--params: expected random, vertex or nominal, got {params!r}")
+        raise UsageError(f"--params: expected random, vertex or nominal, got {params!r}")
     cfg = load_config(config)
     fmts = [f.strip() for f in formats.split(",") if f.strip()]
     t0 = 1.0

@@ -13,7 +13,7 @@ from typing import Annotated, Any, TypeVar
 import typer
 
 from iacli import __version__
-from iacli.errors import IacliError
+from iacli.errors import EXIT_BAD_INPUT, EXIT_FOUND, IacliError, InternalError
 
 app = typer.Typer(
     name="iacli",
@@ -26,32 +26,28 @@ app = typer.Typer(
 )
 
 F = TypeVar("F", bound=Callable[..., Any])
-EXIT_BAD_INPUT = 2
-
-
-def fail(message: str) -> typer.Exit:
-    """Print ``iacli: error: message`` on stderr and return the exit-2 exception."""
-    typer.echo(f"iacli: error: {message}", err=True)
-    return typer.Exit(EXIT_BAD_INPUT)
-
-
-EXIT_INTERNAL = 3
 
 
 def handle_errors(func: F) -> F:
-    """Map :class:`IacliError` and OS errors (unwritable output, ...) to one line on stderr
-    and exit code 2; an unexpected exception to one line and exit code 3 (never 1, which
-    means "infeasible" or "collision"; ``-v`` shows its traceback)."""
+    """The one place where an exception becomes an exit code (its class's ``exit_code``,
+    :mod:`iacli.errors`): an :class:`IacliError` one line on stderr (``iacli: error: ...``;
+    a finding such as "infeasible" without ``error:``), an OS error (unwritable output, ...)
+    one line and exit 2, any other exception (an :class:`InternalError` or an unexpected
+    one) one line and exit 3 (never 1, which means "infeasible" or "collision"; ``-v``
+    shows its traceback)."""
 
     @wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return func(*args, **kwargs)
         except IacliError as exc:
-            raise fail(str(exc)) from None
+            label = "" if exc.exit_code == EXIT_FOUND else "error: "
+            typer.echo(f"iacli: {label}{exc}", err=True)
+            raise typer.Exit(exc.exit_code) from None
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
-            raise fail(f"{where}{exc.strerror or exc}") from None
+            typer.echo(f"iacli: error: {where}{exc.strerror or exc}", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
         except (typer.Exit, typer.Abort, KeyboardInterrupt):
             raise
         except Exception as exc:
@@ -59,7 +55,7 @@ def handle_errors(func: F) -> F:
                 logging.getLogger("iacli").exception("internal error")
             typer.echo(f"iacli: internal error: {type(exc).__name__}: {exc} (a bug: please "
                        "report it; -v shows the traceback)", err=True)
-            raise typer.Exit(EXIT_INTERNAL) from None
+            raise typer.Exit(InternalError.exit_code) from None
 
     return wrapper  # type: ignore[return-value]
 
@@ -173,9 +169,6 @@ class OutputFormat(str, Enum):
     json = "json"
 
 
-EXIT_INFEASIBLE = 1
-
-
 @app.command()
 @handle_errors
 def scale(
@@ -205,7 +198,7 @@ def scale(
 
     from iacli.config import load_config
     from iacli.dynamics.model import build_model
-    from iacli.errors import ConfigError
+    from iacli.errors import ConfigError, UsageError
     from iacli.reports.atomic import atomic_open
     from iacli.reports.scale_report import scale_report, scale_table
     from iacli.scaling.uniform import (
@@ -238,7 +231,7 @@ def scale(
                           "pass --trajectory)")
     if out is not None and not out.is_dir():
         if out.exists():
-            raise ConfigError(f"{out}: --out must be a directory")
+            raise UsageError(f"{out}: --out must be a directory")
         out.mkdir(parents=True)
     model = build_model(cfg)
     rows = None
@@ -254,8 +247,7 @@ def scale(
             typer.echo(json.dumps({"command": "scale", "feasible": False, "message": str(exc),
                                    "joint": exc.joint, "time": exc.time,
                                    "excess": exc.excess}, indent=2))
-        typer.echo(f"iacli: {exc}", err=True)
-        raise typer.Exit(EXIT_INFEASIBLE) from None
+        raise      # handle_errors: "iacli: MESSAGE" on stderr, exit 1 (InfeasibleError)
     rep = {"feasible": True, **scale_report(model, res, inputs, source, len(traj.time))}
     out_traj = scaled_trajectory(traj, res.c)
     if method is ScaleMethod.TOPP:

@@ -9,7 +9,7 @@ from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import IO
 
-from iacli.errors import IacliError
+from iacli.errors import UsageError
 
 
 @contextmanager
@@ -17,7 +17,7 @@ def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[str]]:
     """Open ``path`` for writing text; the file appears only if the block succeeds."""
     p = Path(path)
     if p.parent and not p.parent.exists():
-        raise IacliError(f"{p}: output directory {p.parent} does not exist")
+        raise UsageError(f"{p}: output directory {p.parent} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
     mask = os.umask(0)
     os.umask(mask)

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from iacli import __version__
 from iacli.detection.detector import DetectedBlock, DetectionResult
-from iacli.errors import IacliError
+from iacli.errors import UsageError
 from iacli.reports.atomic import atomic_open
 from iacli.reports.hashing import sha256_path
 
@@ -38,7 +38,7 @@ class _AtomicFile:
 
     def __init__(self, path: Path, binary: bool = False) -> None:
         if not path.parent.exists():
-            raise IacliError(f"{path}: output directory {path.parent} does not exist")
+            raise UsageError(f"{path}: output directory {path.parent} does not exist")
         self.path = path
         fd, self.tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         os.chmod(self.tmp, 0o666 & ~_umask())

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from iacli.dynamics.exact import exact_bounds
 from iacli.dynamics.model import RobotModel
-from iacli.errors import IacliError
+from iacli.errors import TrajectoryError
 from iacli.scaling.uniform import JointLimits, Rows, _coulomb_any_speed
 from iacli.trajectory import Trajectory
 
@@ -71,7 +71,7 @@ def geometric_path(points: FloatArray) -> tuple[Any, FloatArray]:
     keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-12])
     pts = points[keep]
     if len(pts) < 2:
-        raise IacliError("scale --method topp: the path does not move")
+        raise TrajectoryError("scale --method topp: the path does not move")
     chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
     ss = chord / chord[-1]
     return ta.SplineInterpolator(ss, pts), ss

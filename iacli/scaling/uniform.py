@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from iacli.dynamics.exact import exact_bounds, pi_absmax
 from iacli.dynamics.interval import IArray, down, sign_interval, up
 from iacli.dynamics.model import RobotModel
-from iacli.errors import IacliError
+from iacli.errors import EXIT_FOUND, IacliError, TrajectoryError, UsageError
 from iacli.scaling.roots import first_root
 from iacli.trajectory import Trajectory
 
@@ -48,7 +48,11 @@ C_MAX = 1e6
 
 class InfeasibleError(IacliError):
     """The motion violates a limit even infinitely slowly (gravity, static friction and
-    disturbance alone). ``joint``, ``time`` (s), ``excess`` (limit units) say where."""
+    disturbance alone). ``joint``, ``time`` (s), ``excess`` (limit units) say where.
+
+    A finding rather than bad input: the command line exits 1 with it."""
+
+    exit_code = EXIT_FOUND
 
     def __init__(self, message: str, joint: str, time: float, excess: float) -> None:
         super().__init__(message)
@@ -392,12 +396,14 @@ def _largest_factor(model: RobotModel, traj: Trajectory, lim: JointLimits, metho
     c_split = float(np.min(split_factor(sp, lim)))
     if not c_split < C_MAX:
         # (outward rounding leaves ~1e-323 where a motion does not move: roots ~1e160)
-        raise IacliError("scale: no limit binds at any speed (is the trajectory moving?)")
+        raise TrajectoryError("scale: no limit binds at any speed (is the trajectory moving?)")
     for _ in range(100):
         if _split_ok(sp, lim, c_split):
             break
         c_split *= 1.0 - 1e-9
     else:  # pragma: no cover - the root rule is within 1e-12 of the re-checked factor
+        # TODO(issue 16): an invariant, so an InternalError (exit 3); kept an IacliError
+        # (exit 2) here because these moves change no behaviour
         raise IacliError(f"scale: internal error: split factor {c_split:g} fails its check")
     bounds = _Bounds(model, q, qd, qdd, rows, sp)
     if method == "split":
@@ -430,7 +436,7 @@ def uniform_scale(model: RobotModel, traj: Trajectory, method: str = "exact",
     :class:`InfeasibleError` when the motion is infeasible at any speed.
     """
     if method not in ("exact", "split"):
-        raise IacliError(f"scale: unknown method {method!r} (exact, split)")
+        raise UsageError(f"scale: unknown method {method!r} (exact, split)")
     qd = _model_arrays(model, traj)[1]
     rows = rows if rows is not None else Rows.samples(qd)
     lim = JointLimits.from_model(model)

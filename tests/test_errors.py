@@ -45,7 +45,7 @@ def test_handle_errors_takes_the_exit_code_from_the_class(exc: Exception, code: 
                                                           line: str) -> None:
     import typer
 
-    from iacli.cli.main import handle_errors
+    from iacli.cli.exits import handle_errors
 
     app = typer.Typer()
 

@@ -1,4 +1,4 @@
-"""``iacli detect`` and ``iacli simulate`` (registered on the app in :mod:`iacli.cli.main`)."""
+"""``iacli detect``: replay logs through the filtered interval collision detector."""
 
 from __future__ import annotations
 
@@ -8,16 +8,11 @@ from typing import Annotated, Any
 
 import typer
 
-from iacli.cli.main import (
-    ConfigArg,
-    MethodChoice,
-    OutputFormat,
-    VerboseOpt,
-    _log_level,
-    app,
-    handle_errors,
-)
+from iacli.cli.exits import handle_errors
+from iacli.cli.options import ConfigArg, MethodChoice, OutputFormat, VerboseOpt, set_verbosity
 from iacli.errors import EXIT_FOUND
+
+app = typer.Typer()
 
 EXIT_COLLISION = EXIT_FOUND
 
@@ -72,7 +67,7 @@ def detect(
     declared uncertainty no alarm is possible. Exit codes: 0 no collision, 1 collision
     detected, 2 bad input (including a log without a usable sample), 3 internal error.
     """
-    _log_level(verbose)
+    set_verbosity(verbose)
     import json
 
     from iacli.config import load_config
@@ -134,64 +129,3 @@ def detect(
         (out / "summary.json").unlink()   # stale, from an earlier run with several logs
     if collision:
         raise typer.Exit(EXIT_COLLISION)
-
-
-@app.command()
-@handle_errors
-def simulate(
-    config: ConfigArg,
-    out: Annotated[Path, typer.Option("--out", "-o", metavar="DIR",
-                                      help="Directory for the logs and ground_truth.json.")],
-    duration: Annotated[float, typer.Option(min=0.5, help="Log length, s.")] = 10.0,
-    seed: Annotated[int, typer.Option(help="Seeds the robot, motion, noise.")] = 0,
-    params: Annotated[str, typer.Option(
-        help="True parameters: random (inside the box), vertex (a box corner) or "
-        "nominal.")] = "random",
-    formats: Annotated[str, typer.Option(
-        help="Comma-separated: csv, ros1 (.bag), ros2-mcap, ros2-sqlite3 (rosbag2 "
-        "directories), mcap.")] = "csv",
-    torque: Annotated[float, typer.Option(
-        help="Peak external torque of the injected collisions, N·m.")] = 25.0,
-    robot_seed: Annotated[int | None, typer.Option(
-        "--robot-seed", help="Seeds the true parameters alone (default: --seed): the same "
-        "robot with other motions, e.g. logs to calibrate on.", show_default=False)] = None,
-    verbose: VerboseOpt = False,
-) -> None:
-    """Simulate logs with known collisions: a robot whose true parameters lie in the box
-    tracks a random motion under a computed-torque controller at 2 ms with bounded noise.
-
-    Writes <out>/free.* (free motion), <out>/collision.* (a short hit at 20 % and a slow
-    push over 60-80 % of the log on the middle two joints; same robot, motion and noise)
-    and ground_truth.json (true parameters, collisions, self-checks and the envelope check
-    of the written numbers). Exit codes: 0 success, 2 bad input.
-    """
-    _log_level(verbose)
-    from iacli.config import load_config
-    from iacli.errors import UsageError
-    from iacli.simulation import default_collisions, write_sample_set
-
-    if params not in ("random", "vertex", "nominal"):
-        raise UsageError(f"--params: expected random, vertex or nominal, got {params!r}")
-    cfg = load_config(config)
-    fmts = [f.strip() for f in formats.split(",") if f.strip()]
-    t0 = 1.0
-    truth: Any = params
-    if robot_seed is not None:
-        import numpy as np
-
-        from iacli.simulation import draw_true_params
-
-        truth = draw_true_params(cfg, params,  # type: ignore[arg-type]
-                                 rng=np.random.default_rng(robot_seed))
-    doc = write_sample_set(cfg, out, [("free", []), ("collision",
-                                                     default_collisions(cfg, duration, t0,
-                                                                        torque))],
-                           formats=fmts, seed=seed, t0=t0, duration=duration,
-                           true_params=truth)
-    for entry in doc["logs"].values():
-        exits = entry["envelope_check"]["exact"]["exits"]
-        det = ", ".join(f"{e['kind']} at {e['t_start']:.3f} s: "
-                        + ("not visible" if e["delay"] is None else
-                           f"leaves the envelope after {1e3 * e['delay']:.0f} ms")
-                        for e in exits) or "free motion, inside the envelope"
-        typer.echo(f"{out / entry['files'][0]}: {det}")

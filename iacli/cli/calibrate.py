@@ -1,4 +1,4 @@
-"""``iacli calibrate`` (registered on the app in :mod:`iacli.cli.main`)."""
+"""``iacli calibrate``: tighten the uncertainty box from free-motion logs."""
 
 from __future__ import annotations
 
@@ -7,15 +7,10 @@ from typing import Annotated
 
 import typer
 
-from iacli.cli.main import (
-    ConfigArg,
-    MethodChoice,
-    OutputFormat,
-    VerboseOpt,
-    _log_level,
-    app,
-    handle_errors,
-)
+from iacli.cli.exits import handle_errors
+from iacli.cli.options import ConfigArg, MethodChoice, OutputFormat, VerboseOpt, set_verbosity
+
+app = typer.Typer()
 
 
 def parse_margin(text: str) -> float:
@@ -96,7 +91,7 @@ def calibrate(
     flagged as outliers, not swallowed. Exit codes: 0 calibrated, 2 bad input (or logs
     that no robot in the declared box explains), 3 internal error.
     """
-    _log_level(verbose)
+    set_verbosity(verbose)
     import json
 
     from iacli.calibration import CalibrationOptions

@@ -8,7 +8,16 @@ from typing import Annotated
 import typer
 
 from iacli.cli.exits import handle_errors
-from iacli.cli.options import ConfigArg, MethodChoice, OutputFormat, VerboseOpt, set_verbosity
+from iacli.cli.options import (
+    ConfigArg,
+    MethodChoice,
+    NoiseMode,
+    OutlierMode,
+    OutputFormat,
+    VerboseOpt,
+    choices,
+    set_verbosity,
+)
 
 app = typer.Typer()
 
@@ -59,13 +68,15 @@ def calibrate(
         "--friction", help="Level 1 also fits viscous and Coulomb friction intervals.")
     ] = False,
     noise: Annotated[str, typer.Option(
+        metavar=choices(NoiseMode),
         help="Level 2's bound on what the model leaves unexplained: declared (the config's "
         "disturbance + coulomb_extra; the true parameters stay inside if it holds) or fit "
         "(the smallest bound the data allow x (1 + margin): tighter, not guaranteed).")
-    ] = "declared",
+    ] = NoiseMode.declared.value,
     outliers: Annotated[str, typer.Option(
+        metavar=choices(OutlierMode),
         help="exclude: leave flagged spans (contacts, bumps) out of the fit and report "
-        "them; keep: calibrate on them too.")] = "exclude",
+        "them; keep: calibrate on them too.")] = OutlierMode.exclude.value,
     outlier_sigma: Annotated[float, typer.Option(
         "--outlier-sigma", min=1.0,
         help="A sample is an outlier this many robust sigmas beyond the model.")] = 8.0,

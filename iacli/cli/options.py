@@ -1,5 +1,10 @@
-"""Options and choices shared by the commands (typer ``Annotated`` aliases, ``str`` Enums:
-``--help`` lists an Enum option's accepted values)."""
+"""Options and choices shared by the commands (typer ``Annotated`` aliases, ``str`` Enums).
+
+An Enum option makes ``--help`` list the accepted values. Where the library (or the
+command) validates a value itself with a message of its own (``--noise``, ``--outliers``,
+``--params``), the option stays a ``str`` and :func:`choices` puts the Enum's values into
+its metavar: ``--help`` lists them, and accepted values and messages stay as they are.
+"""
 
 from __future__ import annotations
 
@@ -38,6 +43,33 @@ class OutputFormat(str, Enum):
 
     table = "table"
     json = "json"
+
+
+class NoiseMode(str, Enum):
+    """``calibrate --noise`` (checked by :func:`iacli.calibration.calibrate.validate_options`)."""
+
+    declared = "declared"
+    fit = "fit"
+
+
+class OutlierMode(str, Enum):
+    """``calibrate --outliers`` (checked by the library too)."""
+
+    exclude = "exclude"
+    keep = "keep"
+
+
+class TrueParamsMode(str, Enum):
+    """``simulate --params`` (checked by the command)."""
+
+    random = "random"
+    vertex = "vertex"
+    nominal = "nominal"
+
+
+def choices(enum: type[Enum]) -> str:
+    """The metavar ``<a|b|c>`` that click shows for an Enum option, for a ``str`` option."""
+    return "<" + "|".join(str(m.value) for m in enum) + ">"
 
 
 ConfigArg = Annotated[Path, typer.Argument(help="Configuration YAML (see docs/config.md).",

@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from iacli.cli.exits import handle_errors
-from iacli.cli.options import ConfigArg, VerboseOpt, set_verbosity
+from iacli.cli.options import ConfigArg, TrueParamsMode, VerboseOpt, choices, set_verbosity
 
 app = typer.Typer()
 
@@ -22,8 +22,9 @@ def simulate(
     duration: Annotated[float, typer.Option(min=0.5, help="Log length, s.")] = 10.0,
     seed: Annotated[int, typer.Option(help="Seeds the robot, motion, noise.")] = 0,
     params: Annotated[str, typer.Option(
+        metavar=choices(TrueParamsMode),
         help="True parameters: random (inside the box), vertex (a box corner) or "
-        "nominal.")] = "random",
+        "nominal.")] = TrueParamsMode.random.value,
     formats: Annotated[str, typer.Option(
         help="Comma-separated: csv, ros1 (.bag), ros2-mcap, ros2-sqlite3 (rosbag2 "
         "directories), mcap.")] = "csv",
@@ -47,7 +48,7 @@ def simulate(
     from iacli.errors import UsageError
     from iacli.simulation import default_collisions, write_sample_set
 
-    if params not in ("random", "vertex", "nominal"):
+    if params not in {m.value for m in TrueParamsMode}:
         raise UsageError(f"--params: expected random, vertex or nominal, got {params!r}")
     cfg = load_config(config)
     fmts = [f.strip() for f in formats.split(",") if f.strip()]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from iacli.cli.docs import render
+from iacli.cli.docs import command_names, render
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -13,6 +13,17 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_cli_docs_are_current() -> None:
     """docs/cli.md is generated from --help (python -m iacli.cli.docs > docs/cli.md)."""
     assert (ROOT / "docs" / "cli.md").read_text(encoding="utf-8") == render()
+
+
+def test_docs_cover_every_command_of_the_app() -> None:
+    """The command list comes from the Typer app: README's table and docs/cli.md name each
+    command once (a new command fails here until it is documented)."""
+    names = command_names()
+    assert "bounds" in names and len(set(names)) == len(names)
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert sorted(re.findall(r"^\| `iacli (\w+)", readme, re.M)) == sorted(names)
+    cli_md = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+    assert re.findall(r"^## iacli (\w+)$", cli_md, re.M) == list(names)
 
 
 def _readme_commands() -> list[str]:

@@ -7,11 +7,17 @@ from __future__ import annotations
 
 import sys
 
+import typer
 from typer.testing import CliRunner
 
 from iacli.cli.main import app
 
-COMMANDS: tuple[str, ...] = ("check", "bounds", "scale", "detect", "simulate", "calibrate")
+
+def command_names() -> tuple[str, ...]:
+    """The commands of the real app, in ``iacli --help`` order (no list to keep in sync)."""
+    group = typer.main.get_command(app)
+    assert isinstance(group, typer.core.TyperGroup)
+    return tuple(group.list_commands(typer.Context(group)))
 
 
 def render() -> str:
@@ -22,7 +28,7 @@ def render() -> str:
              "Exit codes: 0 success, 1 infeasible at any speed (`scale`) or collision "
              "detected (`detect`), 2 bad input (one line on stderr: "
              "`iacli: error: FILE: key or column: what is wrong`).", ""]
-    for args, title in [((), "iacli"), *(((c,), f"iacli {c}") for c in COMMANDS)]:
+    for args, title in [((), "iacli"), *(((c,), f"iacli {c}") for c in command_names())]:
         result = runner.invoke(app, [*args, "--help"], prog_name="iacli",
                                env={"COLUMNS": "100", "TERM": "dumb"})
         parts += [f"## {title}", "", "```text", result.stdout.rstrip(), "```", ""]

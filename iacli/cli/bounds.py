@@ -41,7 +41,7 @@ def bounds(
     from iacli.config import load_config
     from iacli.dynamics.envelope import torque_envelope
     from iacli.dynamics.model import build_model
-    from iacli.reports.atomic import atomic_open
+    from iacli.io.atomic import atomic_open
     from iacli.reports.bounds_csv import write_bounds_csv
     from iacli.trajectory import read_trajectory_csv
 

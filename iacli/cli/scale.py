@@ -43,7 +43,7 @@ def scale(
     from iacli.config import load_config
     from iacli.dynamics.model import build_model
     from iacli.errors import ConfigError, UsageError
-    from iacli.reports.atomic import atomic_open
+    from iacli.io.atomic import atomic_open
     from iacli.reports.scale_report import scale_report, scale_table
     from iacli.scaling.uniform import (
         InfeasibleError,

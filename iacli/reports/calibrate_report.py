@@ -14,9 +14,9 @@ from iacli.calibration.calibrate import CalibrationResult, Quantity
 from iacli.calibration.evaluate import Comparison
 from iacli.config_write import dump_config, fnum
 from iacli.detection.detector import DetectedBlock
-from iacli.reports.atomic import atomic_open
+from iacli.io.atomic import atomic_open
+from iacli.io.hashing import sha256_path
 from iacli.reports.detect_report import PlotBuffer, write_json
-from iacli.reports.hashing import sha256_path
 
 
 def short_key(key: str) -> str:

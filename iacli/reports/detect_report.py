@@ -9,50 +9,19 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from iacli import __version__
 from iacli.detection.detector import DetectedBlock, DetectionResult
-from iacli.errors import UsageError
-from iacli.reports.atomic import atomic_open
-from iacli.reports.hashing import sha256_path
+from iacli.io.atomic import AtomicFile, atomic_open
+from iacli.io.hashing import sha256_path
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-class _AtomicFile:
-    """A binary or text file that appears under ``path`` only after :meth:`commit`."""
-
-    def __init__(self, path: Path, binary: bool = False) -> None:
-        if not path.parent.exists():
-            raise UsageError(f"{path}: output directory {path.parent} does not exist")
-        self.path = path
-        fd, self.tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        os.chmod(self.tmp, 0o666 & ~_umask())
-        self.fh: IO[Any] = (os.fdopen(fd, "wb") if binary
-                            else os.fdopen(fd, "w", encoding="utf-8", newline=""))
-
-    def commit(self) -> None:
-        self.fh.close()
-        os.replace(self.tmp, self.path)
-
-    def abort(self) -> None:
-        self.fh.close()
-        if os.path.exists(self.tmp):
-            os.unlink(self.tmp)
 
 
 class EnvelopeCsv:
@@ -60,7 +29,7 @@ class EnvelopeCsv:
     and upper bounds, residual (eq. 25) and the flag ``outside`` (0/1)."""
 
     def __init__(self, path: Path, joints: tuple[str, ...], unit: str) -> None:
-        self.f = _AtomicFile(path)
+        self.f = AtomicFile(path)
         cols = ["sample", "t"]
         for j in joints:
             cols += [f"{j}/signal", f"{j}/lower", f"{j}/upper", f"{j}/residual", f"{j}/outside"]
@@ -146,7 +115,7 @@ class McapReport:
     def __init__(self, path: Path, joints: tuple[str, ...], unit: str) -> None:
         from mcap.writer import Writer
 
-        self.f = _AtomicFile(path, binary=True)
+        self.f = AtomicFile(path, "wb")
         self.w = Writer(self.f.fh)
         self.w.start(profile="", library=f"iacli {__version__}")
         arr = {"type": "array", "items": {"type": "number"}}

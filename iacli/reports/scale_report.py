@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from iacli.dynamics.model import RobotModel
-from iacli.reports.hashing import sha256_path
+from iacli.io.hashing import sha256_path
 from iacli.scaling.uniform import UniformResult
 from iacli.trajectory import Trajectory
 
@@ -124,7 +124,7 @@ def write_scale_markdown(out: Path, model: RobotModel, traj: Trajectory, scaled:
     """report.md and torques.png: the envelope of the scaled motion under the box against
     the limits, at the robust and at the nominal factor."""
     from iacli.dynamics.envelope import torque_envelope
-    from iacli.reports.atomic import atomic_open
+    from iacli.io.atomic import atomic_open
     from iacli.reports.plots import torque_figure
     from iacli.scaling.uniform import scaled_trajectory
 

@@ -31,6 +31,7 @@ _CHILD = r"""
 import json, sys, time
 import pandas, rosbags.rosbag1, rosbags.rosbag2, mcap.reader, mcap_ros2.decoder, zstandard
 import iacli.logs.bagio, iacli.logs.csvlog, iacli.logs.mcaplog, iacli.logs.rosbag
+import iacli.logs.mcapopen
 from iacli.logs import LogSpec, open_log
 from iacli.logs.mcapscan import scan_messages
 scan_messages(b"")  # numba's one-time load (~55 MB, shared with the exact engine)

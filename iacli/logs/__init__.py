@@ -51,7 +51,7 @@ def _rosbag(path: Path, spec: LogSpec) -> LogReader:
 
 
 def _mcap(path: Path, spec: LogSpec) -> LogReader:
-    from iacli.logs.mcaplog import open_mcap
+    from iacli.logs.mcapopen import open_mcap
 
     return open_mcap(path, spec)
 

@@ -33,7 +33,6 @@ ALLOWED: dict[str, int] = {
     "iacli/calibration/regression.py::build_regression": 91,
     "iacli/cli/calibrate.py::calibrate": 127,   # option declarations are half of it
     "iacli/cli/detect.py::detect": 90,
-    "iacli/cli/scale.py::scale": 114,
     "iacli/config.py::parse_config": 132,
     "iacli/config_write.py::dump_config": 120,
     "iacli/detection/detector.py::Detector.run": 133,

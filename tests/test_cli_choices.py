@@ -27,8 +27,10 @@ def test_cli_choices_match_the_library(enum: type[Enum], library: str) -> None:
     assert sorted(m.value for m in enum) == sorted(values)
 
 
-def test_scale_methods_are_the_uniform_methods_and_topp() -> None:
-    assert [m.value for m in options.ScaleMethod] == ["exact", "split", "topp"]
+def test_scale_methods_are_the_use_case_methods() -> None:
+    from iacli.app.scale import ScaleMethod
+
+    assert [m.value for m in options.ScaleMethod] == list(get_args(ScaleMethod))
 
 
 def test_choices_metavar() -> None:

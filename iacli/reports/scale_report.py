@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -11,6 +11,10 @@ from iacli.dynamics.model import RobotModel
 from iacli.io.hashing import sha256_path
 from iacli.scaling.uniform import UniformResult
 from iacli.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from iacli.app.scale import ScaleRun
+    from iacli.scaling.topp import ToppResult
 
 
 def _current_margin(model: RobotModel, k: int, margin: float) -> float | None:
@@ -73,6 +77,37 @@ def scale_report(model: RobotModel, res: UniformResult, inputs: dict[str, Path],
         "inputs": {name: {"path": str(p), "sha256": sha256_path(p)}
                    for name, p in inputs.items()},
         "envelope_evaluations": res.evaluations,
+    }
+
+
+def scale_document(run: ScaleRun) -> dict[str, Any]:
+    """report.json (and ``--format json``) of a feasible :class:`~iacli.app.scale.ScaleRun`:
+    :func:`scale_report`, and with TOPP its ``topp`` section and the retimed duration."""
+    job = run.input
+    rep = {"feasible": True, **scale_report(run.model, run.uniform, job.inputs, job.source,
+                                            len(job.trajectory.time))}
+    if run.topp is not None:
+        rep["method"] = "topp"
+        rep["topp"] = topp_section(run.topp)
+        rep["duration"]["after"] = run.topp.trajectory.duration
+    return rep
+
+
+def topp_section(tres: ToppResult) -> dict[str, Any]:
+    """The ``topp`` section of report.json."""
+    return {
+        "duration": tres.trajectory.duration,
+        "duration_topp": tres.duration_topp,
+        "uniform_duration": tres.uniform_duration,
+        "over_uniform": tres.trajectory.duration / tres.uniform_duration,
+        "used_uniform": tres.used_uniform,
+        "max_torque_over_limit": None if tres.used_uniform else tres.max_ratio,
+        "recheck_samples": tres.recheck_samples,
+        "gridpoints": tres.gridpoints,
+        "iterations": tres.iterations,
+        "guarantee": "the retimed motion is re-checked with the exact envelope at "
+                     f"{tres.recheck_samples} dense samples" if not tres.used_uniform
+                     else "TOPP was not faster: the robust uniform result is kept",
     }
 
 

@@ -189,3 +189,23 @@ def test_unwritable_out_exit_2(logs: dict[str, Path], tmp_path: Path) -> None:
                               str(f / "sub"), "--quiet"])
     assert res.exit_code == 2, (res.stdout, res.stderr)
     assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+
+
+def test_failure_while_streaming_leaves_no_partial_report(logs: dict[str, Path],
+                                                          tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """A failure after the report files were opened removes them (no envelope.csv,
+    report.mcap or temporary file is left) and exits 3 (an internal error)."""
+    from iacli.detection.detector import Detector
+
+    def broken(self, reader, sinks=(), progress=None):  # type: ignore[no-untyped-def]
+        assert len(sinks) == 3
+        raise RuntimeError("simulated failure while streaming")
+
+    monkeypatch.setattr(Detector, "run", broken)
+    out = tmp_path / "rep"
+    res = runner.invoke(app, ["detect", str(CONFIG), str(logs["hit"]), "--out", str(out)])
+    assert res.exit_code == 3, (res.stdout, res.stderr)
+    assert "simulated failure while streaming" in res.stderr
+    assert list(out.iterdir()) == []

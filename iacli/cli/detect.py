@@ -37,6 +37,34 @@ class _Progress:
             sys.stderr.flush()
 
 
+def _detect_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None,
+                       progress: _Progress) -> dict[str, Any]:
+    """Run the detector on one log (:func:`iacli.app.detect.detect_log`) and, with ``out``,
+    write its report there while the log streams; returns the report's JSON content."""
+    from iacli.app.detect import detect_log
+    from iacli.reports.detect_report import DetectReport, result_dict
+
+    report: DetectReport | None = None
+
+    def sinks() -> tuple[Any, ...]:
+        nonlocal report
+        assert out is not None
+        report = DetectReport(out, det.cfg.joints, det.unit)
+        return report.sinks
+
+    try:
+        run = detect_log(det, log_path, config_path, sinks if out is not None else None,
+                         progress)
+    except BaseException:
+        if report is not None:
+            report.abort()
+        raise
+    data = result_dict(run.result, run.inputs)
+    if report is not None:
+        report.write(run.result, data)
+    return data
+
+
 @app.command()
 @handle_errors
 def detect(
@@ -74,12 +102,7 @@ def detect(
     from iacli.detection.detector import Detector
     from iacli.dynamics.model import build_model
     from iacli.errors import LogError, UsageError
-    from iacli.reports.detect_report import (
-        events_table,
-        json_safe,
-        run_and_report,
-        write_json,
-    )
+    from iacli.reports.detect_report import events_table, json_safe, write_json
 
     cfg = load_config(config)
     if out is not None and out.exists() and not out.is_dir():
@@ -106,7 +129,7 @@ def detect(
         dirs.append(str(sub.relative_to(out)) if sub is not None and out is not None else "")
         prog = _Progress(p.name, not quiet)
         try:
-            _, data = run_and_report(det, p, config, sub, prog)
+            data = _detect_and_report(det, p, config, sub, prog)
         finally:
             prog.done()
         for w in data["warnings"]:

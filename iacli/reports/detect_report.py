@@ -307,45 +307,39 @@ def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None
         fh.write("\n".join(lines) + "\n")
 
 
-def run_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None,
-                   progress: Any = None) -> tuple[DetectionResult, dict[str, Any]]:
-    """Open ``log_path``, run the :class:`~iacli.detection.detector.Detector` ``det`` and
-    (with ``out``) write report.json, envelope.csv, report.md + PNGs and report.mcap there.
-    Returns the result and its JSON report."""
-    from iacli.detection.detector import log_spec
-    from iacli.logs import open_log
+class DetectReport:
+    """The files of one log's report under ``out``: envelope.csv, report.mcap and the plot
+    buffer are block sinks (:attr:`sinks`) fed while the log streams; :meth:`write` then
+    completes them and writes the figures, report.json and report.md; :meth:`abort`
+    removes the partial files of a failed run."""
 
-    cfg = det.cfg
-    reader = open_log(log_path, log_spec(cfg))
-    sinks: list[Any] = []
-    csv = mc = None
-    buf = PlotBuffer(cfg.n)
-    if out is not None:
+    def __init__(self, out: Path, joints: tuple[str, ...], unit: str) -> None:
         out.mkdir(parents=True, exist_ok=True)
-        csv = EnvelopeCsv(out / "envelope.csv", cfg.joints, det.unit)
-        mc = McapReport(out / "report.mcap", cfg.joints, det.unit)
-        sinks = [csv, mc, buf]
-    try:
-        result = det.run(reader, tuple(sinks), progress)
-    except BaseException:
-        for f in (csv, mc):
-            if f is not None:
-                f.f.abort()
-        raise
-    inputs = {"config": config_path, "urdf": cfg.robot.urdf, "log": log_path}
-    data = result_dict(result, inputs)
-    if out is not None:
-        assert csv is not None and mc is not None
-        csv.close()
-        mc.close(result)
+        self.out = out
+        self.joints = joints
+        self.csv = EnvelopeCsv(out / "envelope.csv", joints, unit)
+        self.mcap = McapReport(out / "report.mcap", joints, unit)
+        self.plots = PlotBuffer(len(joints))
+
+    @property
+    def sinks(self) -> tuple[EnvelopeCsv, McapReport, PlotBuffer]:
+        return self.csv, self.mcap, self.plots
+
+    def abort(self) -> None:
+        for f in (self.csv, self.mcap):
+            f.f.abort()
+
+    def write(self, result: DetectionResult, data: dict[str, Any]) -> None:
+        """Complete the files for ``result`` (whose report.json content is ``data``)."""
+        self.csv.close()
+        self.mcap.close(result)
         figures = []
-        for k, joint in enumerate(cfg.joints):
+        for k, joint in enumerate(self.joints):
             name = f"{joint}.png"
-            event_figure(out / name, buf, result, k)
+            event_figure(self.out / name, self.plots, result, k)
             figures.append(name)
-        write_json(out / "report.json", data)
-        write_markdown(out / "report.md", data, figures)
-    return result, data
+        write_json(self.out / "report.json", data)
+        write_markdown(self.out / "report.md", data, figures)
 
 
 def _pct(rel: float | None) -> str:

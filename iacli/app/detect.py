@@ -1,0 +1,45 @@
+"""``detect``: replay one log through a :class:`~iacli.detection.detector.Detector`, as a
+:class:`LogDetection` (rendered by :mod:`iacli.reports.detect_report`).
+
+Reports of a long log are written while it streams (block sinks, bounded memory): the
+caller passes a factory of sinks, called once the log has been opened (so an unusable log
+is refused before any output file is created).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from iacli.detection.detector import BlockSink, DetectionResult, Detector
+
+SinkFactory = Callable[[], Sequence["BlockSink"]]
+
+
+@dataclass(frozen=True)
+class LogDetection:
+    """The detector's result on one log and the files a report names (``inputs``: config,
+    URDF, log)."""
+
+    result: DetectionResult
+    inputs: dict[str, Path]
+
+
+def detect_log(det: Detector, log_path: Path, config_path: Path,
+               sinks: SinkFactory | None = None,
+               progress: Callable[[int], None] | None = None) -> LogDetection:
+    """Open ``log_path`` for ``det``'s config (:class:`~iacli.errors.LogError` if it cannot
+    be used), then create the ``sinks`` and run the detector to the end of the log, feeding
+    them every processed block."""
+    from iacli.detection.detector import log_spec
+    from iacli.logs import open_log
+
+    cfg = det.cfg
+    reader = open_log(log_path, log_spec(cfg))
+    blocks = tuple(sinks()) if sinks is not None else ()
+    result = det.run(reader, blocks, progress)
+    return LogDetection(result, {"config": config_path, "urdf": cfg.robot.urdf,
+                                 "log": log_path})

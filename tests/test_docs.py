@@ -59,3 +59,25 @@ def test_every_config_key_is_documented() -> None:
     spans = " ".join(re.findall(r"`([^`]+)`", doc))
     missing = [k for k in keys if not re.search(rf"(?<![\w]){k}(?![\w])", spans)]
     assert not missing, missing
+
+
+def test_every_key_the_parser_accepts_is_documented(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """Keys from the code, not a list: every key the parser allows in a mapping it reads
+    (recorded while it parses the shipped configs) appears in docs/config.md."""
+    from iacli import config
+
+    seen: set[str] = set()
+    mapping = config._Ctx.mapping
+
+    def recording(self, obj, key, allowed=None):  # type: ignore[no-untyped-def]
+        seen.update(allowed or ())
+        return mapping(self, obj, key, allowed)
+
+    monkeypatch.setattr(config._Ctx, "mapping", recording)
+    for path in sorted((ROOT / "configs").glob("*.yaml")):
+        config.load_config(path)
+    assert {"robot", "urdf", "detection", "ixx"} <= seen
+    doc = (ROOT / "docs" / "config.md").read_text(encoding="utf-8")
+    spans = " ".join(re.findall(r"`([^`]+)`", doc))
+    missing = sorted(k for k in seen if not re.search(rf"(?<![\w]){k}(?![\w])", spans))
+    assert not missing, missing

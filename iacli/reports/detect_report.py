@@ -9,50 +9,19 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from iacli import __version__
 from iacli.detection.detector import DetectedBlock, DetectionResult
-from iacli.errors import IacliError
-from iacli.reports.atomic import atomic_open
-from iacli.reports.hashing import sha256_path
+from iacli.io.atomic import AtomicFile, atomic_open
+from iacli.io.hashing import sha256_path
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-class _AtomicFile:
-    """A binary or text file that appears under ``path`` only after :meth:`commit`."""
-
-    def __init__(self, path: Path, binary: bool = False) -> None:
-        if not path.parent.exists():
-            raise IacliError(f"{path}: output directory {path.parent} does not exist")
-        self.path = path
-        fd, self.tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        os.chmod(self.tmp, 0o666 & ~_umask())
-        self.fh: IO[Any] = (os.fdopen(fd, "wb") if binary
-                            else os.fdopen(fd, "w", encoding="utf-8", newline=""))
-
-    def commit(self) -> None:
-        self.fh.close()
-        os.replace(self.tmp, self.path)
-
-    def abort(self) -> None:
-        self.fh.close()
-        if os.path.exists(self.tmp):
-            os.unlink(self.tmp)
 
 
 class EnvelopeCsv:
@@ -60,7 +29,7 @@ class EnvelopeCsv:
     and upper bounds, residual (eq. 25) and the flag ``outside`` (0/1)."""
 
     def __init__(self, path: Path, joints: tuple[str, ...], unit: str) -> None:
-        self.f = _AtomicFile(path)
+        self.f = AtomicFile(path)
         cols = ["sample", "t"]
         for j in joints:
             cols += [f"{j}/signal", f"{j}/lower", f"{j}/upper", f"{j}/residual", f"{j}/outside"]
@@ -146,7 +115,7 @@ class McapReport:
     def __init__(self, path: Path, joints: tuple[str, ...], unit: str) -> None:
         from mcap.writer import Writer
 
-        self.f = _AtomicFile(path, binary=True)
+        self.f = AtomicFile(path, "wb")
         self.w = Writer(self.f.fh)
         self.w.start(profile="", library=f"iacli {__version__}")
         arr = {"type": "array", "items": {"type": "number"}}
@@ -338,45 +307,39 @@ def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None
         fh.write("\n".join(lines) + "\n")
 
 
-def run_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None,
-                   progress: Any = None) -> tuple[DetectionResult, dict[str, Any]]:
-    """Open ``log_path``, run the :class:`~iacli.detection.detector.Detector` ``det`` and
-    (with ``out``) write report.json, envelope.csv, report.md + PNGs and report.mcap there.
-    Returns the result and its JSON report."""
-    from iacli.detection.detector import log_spec
-    from iacli.logs import open_log
+class DetectReport:
+    """The files of one log's report under ``out``: envelope.csv, report.mcap and the plot
+    buffer are block sinks (:attr:`sinks`) fed while the log streams; :meth:`write` then
+    completes them and writes the figures, report.json and report.md; :meth:`abort`
+    removes the partial files of a failed run."""
 
-    cfg = det.cfg
-    reader = open_log(log_path, log_spec(cfg))
-    sinks: list[Any] = []
-    csv = mc = None
-    buf = PlotBuffer(cfg.n)
-    if out is not None:
+    def __init__(self, out: Path, joints: tuple[str, ...], unit: str) -> None:
         out.mkdir(parents=True, exist_ok=True)
-        csv = EnvelopeCsv(out / "envelope.csv", cfg.joints, det.unit)
-        mc = McapReport(out / "report.mcap", cfg.joints, det.unit)
-        sinks = [csv, mc, buf]
-    try:
-        result = det.run(reader, tuple(sinks), progress)
-    except BaseException:
-        for f in (csv, mc):
-            if f is not None:
-                f.f.abort()
-        raise
-    inputs = {"config": config_path, "urdf": cfg.robot.urdf, "log": log_path}
-    data = result_dict(result, inputs)
-    if out is not None:
-        assert csv is not None and mc is not None
-        csv.close()
-        mc.close(result)
+        self.out = out
+        self.joints = joints
+        self.csv = EnvelopeCsv(out / "envelope.csv", joints, unit)
+        self.mcap = McapReport(out / "report.mcap", joints, unit)
+        self.plots = PlotBuffer(len(joints))
+
+    @property
+    def sinks(self) -> tuple[EnvelopeCsv, McapReport, PlotBuffer]:
+        return self.csv, self.mcap, self.plots
+
+    def abort(self) -> None:
+        for f in (self.csv, self.mcap):
+            f.f.abort()
+
+    def write(self, result: DetectionResult, data: dict[str, Any]) -> None:
+        """Complete the files for ``result`` (whose report.json content is ``data``)."""
+        self.csv.close()
+        self.mcap.close(result)
         figures = []
-        for k, joint in enumerate(cfg.joints):
+        for k, joint in enumerate(self.joints):
             name = f"{joint}.png"
-            event_figure(out / name, buf, result, k)
+            event_figure(self.out / name, self.plots, result, k)
             figures.append(name)
-        write_json(out / "report.json", data)
-        write_markdown(out / "report.md", data, figures)
-    return result, data
+        write_json(self.out / "report.json", data)
+        write_markdown(self.out / "report.md", data, figures)
 
 
 def _pct(rel: float | None) -> str:

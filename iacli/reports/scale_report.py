@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from iacli.dynamics.model import RobotModel
-from iacli.reports.hashing import sha256_path
+from iacli.io.hashing import sha256_path
 from iacli.scaling.uniform import UniformResult
 from iacli.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from iacli.app.scale import ScaleRun
+    from iacli.scaling.topp import ToppResult
 
 
 def _current_margin(model: RobotModel, k: int, margin: float) -> float | None:
@@ -76,6 +80,37 @@ def scale_report(model: RobotModel, res: UniformResult, inputs: dict[str, Path],
     }
 
 
+def scale_document(run: ScaleRun) -> dict[str, Any]:
+    """report.json (and ``--format json``) of a feasible :class:`~iacli.app.scale.ScaleRun`:
+    :func:`scale_report`, and with TOPP its ``topp`` section and the retimed duration."""
+    job = run.input
+    rep = {"feasible": True, **scale_report(run.model, run.uniform, job.inputs, job.source,
+                                            len(job.trajectory.time))}
+    if run.topp is not None:
+        rep["method"] = "topp"
+        rep["topp"] = topp_section(run.topp)
+        rep["duration"]["after"] = run.topp.trajectory.duration
+    return rep
+
+
+def topp_section(tres: ToppResult) -> dict[str, Any]:
+    """The ``topp`` section of report.json."""
+    return {
+        "duration": tres.trajectory.duration,
+        "duration_topp": tres.duration_topp,
+        "uniform_duration": tres.uniform_duration,
+        "over_uniform": tres.trajectory.duration / tres.uniform_duration,
+        "used_uniform": tres.used_uniform,
+        "max_torque_over_limit": None if tres.used_uniform else tres.max_ratio,
+        "recheck_samples": tres.recheck_samples,
+        "gridpoints": tres.gridpoints,
+        "iterations": tres.iterations,
+        "guarantee": "the retimed motion is re-checked with the exact envelope at "
+                     f"{tres.recheck_samples} dense samples" if not tres.used_uniform
+                     else "TOPP was not faster: the robust uniform result is kept",
+    }
+
+
 def scale_table(rep: dict[str, Any]) -> str:
     """Readable summary of :func:`scale_report`."""
     d = rep["duration"]
@@ -124,7 +159,7 @@ def write_scale_markdown(out: Path, model: RobotModel, traj: Trajectory, scaled:
     """report.md and torques.png: the envelope of the scaled motion under the box against
     the limits, at the robust and at the nominal factor."""
     from iacli.dynamics.envelope import torque_envelope
-    from iacli.reports.atomic import atomic_open
+    from iacli.io.atomic import atomic_open
     from iacli.reports.plots import torque_figure
     from iacli.scaling.uniform import scaled_trajectory
 

@@ -1,4 +1,4 @@
-"""``iacli detect`` and ``iacli simulate`` (registered on the app in :mod:`iacli.cli.main`)."""
+"""``iacli detect``: replay logs through the filtered interval collision detector."""
 
 from __future__ import annotations
 
@@ -8,17 +8,13 @@ from typing import Annotated, Any
 
 import typer
 
-from iacli.cli.main import (
-    ConfigArg,
-    MethodChoice,
-    OutputFormat,
-    VerboseOpt,
-    _log_level,
-    app,
-    handle_errors,
-)
+from iacli.cli.exits import handle_errors
+from iacli.cli.options import ConfigArg, MethodChoice, OutputFormat, VerboseOpt, set_verbosity
+from iacli.errors import EXIT_FOUND
 
-EXIT_COLLISION = 1
+app = typer.Typer()
+
+EXIT_COLLISION = EXIT_FOUND
 
 
 class _Progress:
@@ -39,6 +35,34 @@ class _Progress:
         if self.enabled and self.last:
             sys.stderr.write("\r" + " " * (len(self.name) + 24) + "\r")
             sys.stderr.flush()
+
+
+def _detect_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None,
+                       progress: _Progress) -> dict[str, Any]:
+    """Run the detector on one log (:func:`iacli.app.detect.detect_log`) and, with ``out``,
+    write its report there while the log streams; returns the report's JSON content."""
+    from iacli.app.detect import detect_log
+    from iacli.reports.detect_report import DetectReport, result_dict
+
+    report: DetectReport | None = None
+
+    def sinks() -> tuple[Any, ...]:
+        nonlocal report
+        assert out is not None
+        report = DetectReport(out, det.cfg.joints, det.unit)
+        return report.sinks
+
+    try:
+        run = detect_log(det, log_path, config_path, sinks if out is not None else None,
+                         progress)
+    except BaseException:
+        if report is not None:
+            report.abort()
+        raise
+    data = result_dict(run.result, run.inputs)
+    if report is not None:
+        report.write(run.result, data)
+    return data
 
 
 @app.command()
@@ -71,26 +95,21 @@ def detect(
     declared uncertainty no alarm is possible. Exit codes: 0 no collision, 1 collision
     detected, 2 bad input (including a log without a usable sample), 3 internal error.
     """
-    _log_level(verbose)
+    set_verbosity(verbose)
     import json
 
     from iacli.config import load_config
     from iacli.detection.detector import Detector
     from iacli.dynamics.model import build_model
-    from iacli.errors import ConfigError
-    from iacli.reports.detect_report import (
-        events_table,
-        json_safe,
-        run_and_report,
-        write_json,
-    )
+    from iacli.errors import LogError, UsageError
+    from iacli.reports.detect_report import events_table, json_safe, write_json
 
     cfg = load_config(config)
     if out is not None and out.exists() and not out.is_dir():
-        raise ConfigError(f"{out}: --out must be a directory")
+        raise UsageError(f"{out}: --out must be a directory")
     for p in logs:
         if not p.exists():
-            raise ConfigError(f"{p}: log not found")
+            raise LogError(f"{p}: log not found")
     det = Detector(build_model(cfg), method.value, jobs)
     reports: list[dict[str, Any]] = []
     dirs: list[str] = []
@@ -110,7 +129,7 @@ def detect(
         dirs.append(str(sub.relative_to(out)) if sub is not None and out is not None else "")
         prog = _Progress(p.name, not quiet)
         try:
-            _, data = run_and_report(det, p, config, sub, prog)
+            data = _detect_and_report(det, p, config, sub, prog)
         finally:
             prog.done()
         for w in data["warnings"]:
@@ -133,64 +152,3 @@ def detect(
         (out / "summary.json").unlink()   # stale, from an earlier run with several logs
     if collision:
         raise typer.Exit(EXIT_COLLISION)
-
-
-@app.command()
-@handle_errors
-def simulate(
-    config: ConfigArg,
-    out: Annotated[Path, typer.Option("--out", "-o", metavar="DIR",
-                                      help="Directory for the logs and ground_truth.json.")],
-    duration: Annotated[float, typer.Option(min=0.5, help="Log length, s.")] = 10.0,
-    seed: Annotated[int, typer.Option(help="Seeds the robot, motion, noise.")] = 0,
-    params: Annotated[str, typer.Option(
-        help="True parameters: random (inside the box), vertex (a box corner) or "
-        "nominal.")] = "random",
-    formats: Annotated[str, typer.Option(
-        help="Comma-separated: csv, ros1 (.bag), ros2-mcap, ros2-sqlite3 (rosbag2 "
-        "directories), mcap.")] = "csv",
-    torque: Annotated[float, typer.Option(
-        help="Peak external torque of the injected collisions, N·m.")] = 25.0,
-    robot_seed: Annotated[int | None, typer.Option(
-        "--robot-seed", help="Seeds the true parameters alone (default: --seed): the same "
-        "robot with other motions, e.g. logs to calibrate on.", show_default=False)] = None,
-    verbose: VerboseOpt = False,
-) -> None:
-    """Simulate logs with known collisions: a robot whose true parameters lie in the box
-    tracks a random motion under a computed-torque controller at 2 ms with bounded noise.
-
-    Writes <out>/free.* (free motion), <out>/collision.* (a short hit at 20 % and a slow
-    push over 60-80 % of the log on the middle two joints; same robot, motion and noise)
-    and ground_truth.json (true parameters, collisions, self-checks and the envelope check
-    of the written numbers). Exit codes: 0 success, 2 bad input.
-    """
-    _log_level(verbose)
-    from iacli.config import load_config
-    from iacli.errors import ConfigError
-    from iacli.simulation import default_collisions, write_sample_set
-
-    if params not in ("random", "vertex", "nominal"):
-        raise ConfigError(f"--params: expected random, vertex or nominal, got {params!r}")
-    cfg = load_config(config)
-    fmts = [f.strip() for f in formats.split(",") if f.strip()]
-    t0 = 1.0
-    truth: Any = params
-    if robot_seed is not None:
-        import numpy as np
-
-        from iacli.simulation import draw_true_params
-
-        truth = draw_true_params(cfg, params,  # type: ignore[arg-type]
-                                 rng=np.random.default_rng(robot_seed))
-    doc = write_sample_set(cfg, out, [("free", []), ("collision",
-                                                     default_collisions(cfg, duration, t0,
-                                                                        torque))],
-                           formats=fmts, seed=seed, t0=t0, duration=duration,
-                           true_params=truth)
-    for entry in doc["logs"].values():
-        exits = entry["envelope_check"]["exact"]["exits"]
-        det = ", ".join(f"{e['kind']} at {e['t_start']:.3f} s: "
-                        + ("not visible" if e["delay"] is None else
-                           f"leaves the envelope after {1e3 * e['delay']:.0f} ms")
-                        for e in exits) or "free motion, inside the envelope"
-        typer.echo(f"{out / entry['files'][0]}: {det}")

@@ -301,6 +301,30 @@ class MomentumEnvelope:
         a new segment."""
         return self.push_rows(t, self.rows(q, qd, effort))
 
+    def _rigid_bounds(self, parts: dict[str, FloatArray], n: int, tt: int
+                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The rigid-body + rotor + viscous part over the box, exact on the filtered rows:
+        (upper, lower, nominal, magnitude bound), (n, T) each, N·m, model order."""
+        jb = self.model.joint_box
+        rest = parts["rest"]
+        up_p, lo_p, nom, mag = rest.copy(), rest.copy(), rest.copy(), np.abs(rest)
+        for bi, b in enumerate(self.bodies):
+            yb = parts[f"y{bi}"].reshape(n, 10, tt)
+            flat = np.ascontiguousarray(yb.transpose(1, 0, 2)).reshape(10, n * tt)
+            ex = body_extremes(b, flat)
+            up_p += ex.upper.reshape(n, tt)
+            lo_p += ex.lower.reshape(n, tt)
+            nom += np.einsum("ipt,p->it", yb, self.pi_nom[bi])
+            mag += np.einsum("ipt,p->it", np.abs(yb), self.absmax[bi])
+        for key, box in (("rotor", jb.rotor), ("viscous", jb.viscous)):
+            r = parts[key]
+            a_lo, a_hi = box[:, 0:1] * r, box[:, 1:2] * r
+            up_p += np.maximum(a_lo, a_hi)
+            lo_p += np.minimum(a_lo, a_hi)
+            nom += JointBox.nominal(box)[:, None] * r
+            mag += np.max(np.abs(box), axis=1)[:, None] * np.abs(r)
+        return up_p, lo_p, nom, mag
+
     def push_rows(self, t: FloatArray, rows: SampleRows) -> MomentumBlock:
         """:meth:`push` from rows computed by :meth:`rows` (``t`` (T,) s)."""
         cur = rows.values
@@ -390,24 +414,7 @@ class MomentumEnvelope:
         l1 = self.filt.l1
         tail = 2.0 * TAIL * l1 * rm_fir * (1.0 + np.max(np.abs(jb.disturbance), axis=1)[:, None])
 
-        # the rigid-body + rotor + viscous part over the box: exact on the filtered rows
-        rest = parts["rest"]
-        up_p, lo_p, nom, mag = rest.copy(), rest.copy(), rest.copy(), np.abs(rest)
-        for bi, b in enumerate(self.bodies):
-            yb = parts[f"y{bi}"].reshape(n, 10, tt)
-            flat = np.ascontiguousarray(yb.transpose(1, 0, 2)).reshape(10, n * tt)
-            ex = body_extremes(b, flat)
-            up_p += ex.upper.reshape(n, tt)
-            lo_p += ex.lower.reshape(n, tt)
-            nom += np.einsum("ipt,p->it", yb, self.pi_nom[bi])
-            mag += np.einsum("ipt,p->it", np.abs(yb), self.absmax[bi])
-        for key, box in (("rotor", jb.rotor), ("viscous", jb.viscous)):
-            r = parts[key]
-            a_lo, a_hi = box[:, 0:1] * r, box[:, 1:2] * r
-            up_p += np.maximum(a_lo, a_hi)
-            lo_p += np.minimum(a_lo, a_hi)
-            nom += JointBox.nominal(box)[:, None] * r
-            mag += np.max(np.abs(box), axis=1)[:, None] * np.abs(r)
+        up_p, lo_p, nom, mag = self._rigid_bounds(parts, n, tt)
         # [d]: the same interval at every step, filtered (mid through h, radius through |h|)
         d = jb.disturbance
         dm = JointBox.nominal(d)[:, None]

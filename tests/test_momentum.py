@@ -307,3 +307,54 @@ def test_auto_form_without_velocities_is_per_sample(sims: list[Any]) -> None:
         cfg.terms, acceleration_error=paper.terms.acceleration_error))
     res = Detector(build_model(cfg)).run(MemoryLog(no_vel))
     assert res.form == "per_sample"
+
+
+def _step_x(model: RobotModel, pi: np.ndarray, q: np.ndarray, qd: np.ndarray,
+            t: np.ndarray) -> np.ndarray:
+    """The unfiltered rigid-body step statistic (T, n) of one robot (model order)."""
+    pm = _pin_with(model, pi)
+    data = pm.createData()
+    tt, n = q.shape
+    p = np.empty((tt, n))
+    beta = np.empty((tt, n))
+    for k in range(tt):
+        qq = model.to_pin_q(q[k])
+        mm = pin.crba(pm, data, qq)
+        mm = np.triu(mm) + np.triu(mm, 1).T
+        p[k] = mm @ qd[k]
+        beta[k] = (pin.computeGeneralizedGravity(pm, data, qq)
+                   - pin.computeCoriolisMatrix(pm, data, qq, qd[k]).T @ qd[k])
+    x = np.zeros((tt, n))
+    x[1:] = (p[1:] - p[:-1]) / np.diff(t)[:, None] + 0.5 * (beta[1:] + beta[:-1])
+    return x
+
+
+@pytest.mark.parametrize("filt", sorted(FILTERS))
+def test_friction_offset_and_velocity_error_beyond_the_band(tmp_path: Path,
+                                                             filt: str) -> None:
+    """Regression (review): an asymmetric [F_c2] counted once; a velocity error larger than
+    the zero-velocity band flips the true Coulomb sign; the moving average's last |Dh| tap
+    bounds the velocity error leaving the window."""
+    eps = 0.05
+    terms = {"friction": {"coulomb": {"all": 1.0}, "coulomb_extra": {"all": [0.3, 0.5]},
+                          "zero_velocity_band": {"all": [-0.01, 0.01]}},
+             "velocity_error": {"all": eps}}
+    model = _chain_model(tmp_path, 9, **terms)
+    n = model.n
+    fs = 250.0
+    t = np.arange(600) / fs
+    q, qd_true, _ = _smooth_motion(n, t, 11)
+    qd_true *= 0.2                      # slow: many samples near zero velocity
+    rng = np.random.default_rng(12)
+    e = eps * rng.choice([-1.0, 1.0], qd_true.shape)
+    qd_meas = qd_true + e
+    inv = np.argsort(model.perm)
+    for extra in (0.3, 0.5):
+        x = _step_x(model, model.nominal_pi(), q[:, inv], qd_true[:, inv], t)
+        fric = 1.0 * np.sign(qd_true[:, inv]) + extra
+        x[1:] += 0.5 * (fric[1:] + fric[:-1])
+        effort = np.zeros_like(x)
+        effort[:-1] = x[1:]             # held: the effort at m-1 is step m's mean
+        env = MomentumEnvelope(model, FILTERS[filt], fs, "torque", "held", np.full(n, eps))
+        out = env.push(t, q, qd_meas, effort[:, model.perm])
+        assert np.all(out.signal >= out.lower) and np.all(out.signal <= out.upper), extra

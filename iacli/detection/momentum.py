@@ -38,6 +38,7 @@ Arrays: (T, n) in configured joint order, the signal unit (N·m, or A with
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -48,7 +49,7 @@ from iacli.config import FilterSpec
 from iacli.dynamics import momentum as mo
 from iacli.dynamics import terms
 from iacli.dynamics.exact import body_extremes, error_budget_k, pi_absmax
-from iacli.dynamics.interval import IArray, gamma, idiv_pos
+from iacli.dynamics.interval import IArray, down, gamma, idiv_pos, up
 from iacli.dynamics.model import JointBox, RobotModel
 from iacli.errors import IacliError
 
@@ -218,11 +219,15 @@ class MomentumEnvelope:
         self.eps = np.asarray(velocity_error, float)[self.inv]     # model order
         h = self.filt.h
         self.habs = np.abs(h)
-        self.dh_abs = np.abs(np.diff(np.concatenate([[0.0], h])))
+        # Dh_j = h_j - h_{j-1} for j = 0..K (h_{-1} = h_K = 0): K + 1 taps
+        self.dh_abs = np.abs(np.diff(np.concatenate([[0.0], h, [0.0]])))
         self.bodies = model.uncertain_bodies
         self.absmax = [pi_absmax(b) for b in self.bodies]
         self.pi_nom = [b.pi_link(b.mass_nom, b.com_nom, b.ic_nom) for b in self.bodies]
         self.gam = gamma(error_budget_k(self.n))
+        band = model.joint_box.band
+        self._band_jb = dataclasses.replace(model.joint_box, band=np.stack(
+            [down(band[:, 0] - self.eps), up(band[:, 1] + self.eps)], axis=1))
         self._seg = _Segment()
         jb = model.joint_box
         tpa = jb.torque_per_amp
@@ -250,9 +255,10 @@ class MomentumEnvelope:
         m = self.model
         rows = mo.momentum_rows(m, q, qd)
         jb = m.joint_box
-        ci = terms.coulomb_interval(jb, qd)
-        fric_lo = ci.lo + jb.coulomb_extra[:, 0:1]
-        fric_hi = ci.hi + jb.coulomb_extra[:, 1:2]
+        # the true velocity is within eps of the measured one: widen the band by it, so the
+        # Coulomb sign interval covers the true sign (coulomb_interval includes [F_c2])
+        ci = terms.coulomb_interval(self._band_jb, qd)
+        fric_lo, fric_hi = ci.lo, ci.hi
         out: dict[str, FloatArray] = {
             "p_rest": rows.p_rest, "b_rest": rows.b_rest, "qd": qd,
             "p_abs": rows.p_abs, "b_abs": rows.b_abs,

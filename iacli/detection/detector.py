@@ -465,8 +465,7 @@ class Detector:
             with np.errstate(invalid="ignore"):
                 st.moved = bool(np.any(np.ptp(q, axis=0) > 1e-6))
         # velocity: measured, else backward difference of positions
-        if need_qdd and np.isnan(qd).any():
-            # (the momentum form needs a measured velocity: such samples are skipped)
+        if need_qdd and np.isnan(qd).any():     # (momentum form: NaN velocity skipped)
             dq = _backward_diff(q, st.last_q, dt, restart)
             qd = np.where(np.isnan(qd), dq, qd)
         st.last_q = q[-1].copy()

@@ -195,25 +195,10 @@ def _oracle_statistic(model: RobotModel, pi: np.ndarray, rotor: np.ndarray,
                       viscous: np.ndarray, q: np.ndarray, qd: np.ndarray, t: np.ndarray,
                       filt: RecursiveFilter) -> np.ndarray:
     """The filtered step statistic of one robot (model order), from pinocchio alone."""
-    pm = _pin_with(model, pi)
-    data = pm.createData()
-    tt, n = q.shape
-    p = np.empty((tt, n))
-    beta = np.empty((tt, n))
-    for k in range(tt):
-        qq = model.to_pin_q(q[k])
-        mm = pin.crba(pm, data, qq)
-        mm = np.triu(mm) + np.triu(mm, 1).T
-        p[k] = mm @ qd[k] + rotor * qd[k]
-        beta[k] = (pin.computeGeneralizedGravity(pm, data, qq)
-                   - pin.computeCoriolisMatrix(pm, data, qq, qd[k]).T @ qd[k]
-                   + viscous * qd[k])
-    x = np.zeros((tt, n))
-    x[1:] = (p[1:] - p[:-1]) / np.diff(t)[:, None] + 0.5 * (beta[1:] + beta[:-1])
     from scipy.signal import lfilter
 
+    y = _step_x(model, pi, q, qd, t, rotor, viscous)
     assert filt.sos is not None
-    y = x
     for sec in filt.sos:
         y = lfilter(sec[:3], sec[3:], y, axis=0)
     return np.asarray(y)
@@ -310,8 +295,10 @@ def test_auto_form_without_velocities_is_per_sample(sims: list[Any]) -> None:
 
 
 def _step_x(model: RobotModel, pi: np.ndarray, q: np.ndarray, qd: np.ndarray,
-            t: np.ndarray) -> np.ndarray:
-    """The unfiltered rigid-body step statistic (T, n) of one robot (model order)."""
+            t: np.ndarray, rotor: np.ndarray | float = 0.0,
+            viscous: np.ndarray | float = 0.0) -> np.ndarray:
+    """The unfiltered step statistic (T, n) of one robot (model order): rigid body plus
+    rotor inertia and viscous friction, from pinocchio alone."""
     pm = _pin_with(model, pi)
     data = pm.createData()
     tt, n = q.shape
@@ -321,9 +308,10 @@ def _step_x(model: RobotModel, pi: np.ndarray, q: np.ndarray, qd: np.ndarray,
         qq = model.to_pin_q(q[k])
         mm = pin.crba(pm, data, qq)
         mm = np.triu(mm) + np.triu(mm, 1).T
-        p[k] = mm @ qd[k]
+        p[k] = mm @ qd[k] + rotor * qd[k]
         beta[k] = (pin.computeGeneralizedGravity(pm, data, qq)
-                   - pin.computeCoriolisMatrix(pm, data, qq, qd[k]).T @ qd[k])
+                   - pin.computeCoriolisMatrix(pm, data, qq, qd[k]).T @ qd[k]
+                   + viscous * qd[k])
     x = np.zeros((tt, n))
     x[1:] = (p[1:] - p[:-1]) / np.diff(t)[:, None] + 0.5 * (beta[1:] + beta[:-1])
     return x

@@ -554,7 +554,7 @@ class _MomentumRun:
         cfg = det.cfg
         self.env = MomentumEnvelope(det.model, det.spec.filter, fs, det.unit,
                                     det.spec.effort_timing,
-                                    np.array(cfg.terms.velocity_error_bound()))
+                                    np.array(cfg.terms.velocity_error_bound()), det.jobs)
         self.res, self.builder, self.sinks, self.state = res, builder, sinks, state
         n = cfg.n
         self.width_sum = np.zeros(n)

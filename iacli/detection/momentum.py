@@ -46,9 +46,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.config import FilterSpec
-from iacli.dynamics import momentum as mo
+from iacli.dynamics import momentum_kernel as mk
 from iacli.dynamics import terms
-from iacli.dynamics.exact import body_extremes, error_budget_k, pi_absmax
+from iacli.dynamics.exact import error_budget_k, pi_absmax
 from iacli.dynamics.interval import IArray, down, gamma, idiv_pos, up
 from iacli.dynamics.model import JointBox, RobotModel
 from iacli.errors import IacliError
@@ -64,10 +64,6 @@ the margin is 1e5 times that."""
 TAIL = 1e-12
 """Truncation of the FIR kernels (``|h|``, ``|Dh|``): the omitted tail mass is below this
 fraction of ``sum |h|`` and is added, times the running maximum of the input."""
-
-ROWS_BLOCK = 1024
-"""Samples per piece when computing the per-sample rows (cache-sized temporaries)."""
-
 
 # --------------------------------------------------------------------------- filters
 
@@ -204,12 +200,14 @@ class MomentumEnvelope:
 
     ``model``: the robot and its box; ``spec``: the detection filter; ``fs``: the log's
     sample rate (Hz); ``unit``: ``"torque"`` or ``"current"``; ``timing``: ``"sampled"``
-    or ``"held"``; ``velocity_error`` (n,) rad/s in configured order.
+    or ``"held"``; ``velocity_error`` (n,) rad/s in configured order; ``threads``: the
+    compiled per-sample kernels split each block over that many threads.
     """
 
     def __init__(self, model: RobotModel, spec: FilterSpec, fs: float, unit: str,
-                 timing: str, velocity_error: FloatArray) -> None:
+                 timing: str, velocity_error: FloatArray, threads: int = 1) -> None:
         self.model = model
+        self.threads = max(1, threads)
         self.n = model.n
         self.perm = model.perm
         self.inv = np.argsort(model.perm)
@@ -224,6 +222,8 @@ class MomentumEnvelope:
         self.bodies = model.uncertain_bodies
         self.absmax = [pi_absmax(b) for b in self.bodies]
         self.pi_nom = [b.pi_link(b.mass_nom, b.com_nom, b.ic_nom) for b in self.bodies]
+        self._absmax = np.array(self.absmax).reshape(len(self.bodies), 10)
+        self._pinom = np.array(self.pi_nom).reshape(len(self.bodies), 10)
         self.gam = gamma(error_budget_k(self.n))
         band = model.joint_box.band
         self._band_jb = dataclasses.replace(model.joint_box, band=np.stack(
@@ -253,15 +253,15 @@ class MomentumEnvelope:
                      ) -> dict[str, FloatArray]:
         """Per-sample quantities of a block, model order, shape (n, T) unless noted."""
         m = self.model
-        rows = mo.momentum_rows(m, q, qd)
+        rows = mk.rows(m, q, qd, self.eps, self.threads)
         jb = m.joint_box
         # the true velocity is within eps of the measured one: widen the band by it, so the
         # Coulomb sign interval covers the true sign (coulomb_interval includes [F_c2])
         ci = terms.coulomb_interval(self._band_jb, qd)
         fric_lo, fric_hi = ci.lo, ci.hi
         out: dict[str, FloatArray] = {
-            "p_rest": rows.p_rest, "b_rest": rows.b_rest, "qd": qd,
-            "p_abs": rows.p_abs, "b_abs": rows.b_abs,
+            "p_rest": rows["p_rest"], "b_rest": rows["b_rest"], "qd": qd,
+            "p_abs": rows["p_abs"], "b_abs": rows["b_abs"],
             "fric_lo": np.asarray(fric_lo), "fric_hi": np.asarray(fric_hi),
             "fric_nom": terms.velocity_terms_nominal(jb, qd)
             - JointBox.nominal(jb.viscous)[:, None] * qd
@@ -269,16 +269,12 @@ class MomentumEnvelope:
             "effort": effort,
         }
         for bi in range(len(self.bodies)):
-            out[f"py{bi}"] = rows.p_ys[bi].reshape(self.n * 10, -1)
-            out[f"by{bi}"] = rows.b_ys[bi].reshape(self.n * 10, -1)
-        if np.any(self.eps > 0):
-            mabs = mo.mass_matrix_abs(m, q)
-            out["meps"] = np.einsum("rct,c->rt", mabs, self.eps)
-            out["beps"] = (mo.beta_velocity_error(m, q, qd, self.eps)
-                           + np.max(np.abs(jb.viscous), axis=1)[:, None] * self.eps[:, None])
-        else:
-            out["meps"] = np.zeros_like(qd)
-            out["beps"] = np.zeros_like(qd)
+            out[f"py{bi}"] = rows["p_ys"][bi]
+            out[f"by{bi}"] = rows["b_ys"][bi]
+        # |M e| and |beta(qd) - beta(qd - e)| (rigid body, compiled), plus rotor / viscous
+        eps = self.eps[:, None]
+        out["meps"] = rows["meps"] + np.max(np.abs(jb.rotor), axis=1)[:, None] * eps
+        out["beps"] = rows["beps"] + np.max(np.abs(jb.viscous), axis=1)[:, None] * eps
         return out
 
     # ------------------------------------------------------------------ public
@@ -289,12 +285,8 @@ class MomentumEnvelope:
         (a glitch can overflow them: the caller skips those and restarts after them)."""
         inv = self.inv
         qm, qdm, em = q[:, inv].T, qd[:, inv].T, effort[:, inv].T
-        with np.errstate(all="ignore"):     # in cache-sized pieces
-            pieces = [self._sample_rows(qm[:, s:s + ROWS_BLOCK], qdm[:, s:s + ROWS_BLOCK],
-                                        em[:, s:s + ROWS_BLOCK])
-                      for s in range(0, max(1, q.shape[0]), ROWS_BLOCK)]
-        cur = (pieces[0] if len(pieces) == 1 else
-               {k: np.concatenate([pc[k] for pc in pieces], axis=1) for k in pieces[0]})
+        with np.errstate(all="ignore"):
+            cur = self._sample_rows(qm, qdm, em)
         finite = np.ones(q.shape[0], dtype=bool)
         for v in cur.values():
             finite &= np.isfinite(v).all(axis=0)
@@ -307,21 +299,18 @@ class MomentumEnvelope:
         a new segment."""
         return self.push_rows(t, self.rows(q, qd, effort))
 
-    def _rigid_bounds(self, parts: dict[str, FloatArray], n: int, tt: int
-                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """The rigid-body + rotor + viscous part over the box, exact on the filtered rows:
-        (upper, lower, nominal, magnitude bound), (n, T) each, N·m, model order."""
+    def _rigid_bounds(self, parts: dict[str, FloatArray], y: FloatArray, offs: list[int],
+                      n: int, tt: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The rigid-body + rotor + viscous part over the box, exact on the filtered rows
+        (``y`` (T, C) the filtered block, ``offs`` the first column of each uncertain
+        body's rows): (upper, lower, nominal, magnitude bound), (n, T) each, N·m, model
+        order."""
         jb = self.model.joint_box
         rest = parts["rest"]
         up_p, lo_p, nom, mag = rest.copy(), rest.copy(), rest.copy(), np.abs(rest)
-        for bi, b in enumerate(self.bodies):
-            yb = parts[f"y{bi}"].reshape(n, 10, tt)
-            flat = np.ascontiguousarray(yb.transpose(1, 0, 2)).reshape(10, n * tt)
-            ex = body_extremes(b, flat)
-            up_p += ex.upper.reshape(n, tt)
-            lo_p += ex.lower.reshape(n, tt)
-            nom += np.einsum("ipt,p->it", yb, self.pi_nom[bi])
-            mag += np.einsum("ipt,p->it", np.abs(yb), self.absmax[bi])
+        if self.bodies:
+            mk.rigid_extremes(self.model, y, offs, self._pinom, self._absmax, up_p, lo_p,
+                              nom, mag, self.threads)
         for key, box in (("rotor", jb.rotor), ("viscous", jb.viscous)):
             r = parts[key]
             a_lo, a_hi = box[:, 0:1] * r, box[:, 1:2] * r
@@ -377,14 +366,9 @@ class MomentumEnvelope:
         add("fric_mid", 0.5 * (f_lo + f_hi))
         add("fric_nom", 0.5 * (cur["fric_nom"] + shifted("fric_nom")))
         add("ones", np.ones((1, tt)))
-        sizes = [c.shape[0] for c in cols]
         y, seg.states["main"] = self.filt.apply(np.concatenate(cols, axis=0).T,
                                                 seg.states.get("main"))
-        parts: dict[str, FloatArray] = {}
-        o = 0
-        for name, s in zip(names, sizes, strict=True):
-            parts[name] = y[:, o:o + s].T
-            o += s
+        parts, starts = _split(y, names, [c.shape[0] for c in cols])
 
         # scale of the recursion's inputs, sum over channels of |x| |pi|max (its rounding
         # margin); the rounding of the inputs themselves is covered below (u1, u2, b_err)
@@ -420,7 +404,8 @@ class MomentumEnvelope:
         l1 = self.filt.l1
         tail = 2.0 * TAIL * l1 * rm_fir * (1.0 + np.max(np.abs(jb.disturbance), axis=1)[:, None])
 
-        up_p, lo_p, nom, mag = self._rigid_bounds(parts, n, tt)
+        up_p, lo_p, nom, mag = self._rigid_bounds(
+            parts, y, [starts[f"y{bi}"] for bi in range(len(self.bodies))], n, tt)
         # [d]: the same interval at every step, filtered (mid through h, radius through |h|)
         d = jb.disturbance
         dm = JointBox.nominal(d)[:, None]
@@ -446,6 +431,20 @@ class MomentumEnvelope:
         perm = self.perm
         return MomentumBlock(parts["signal"][perm].T, lower[perm].T, upper[perm].T,
                              nominal[perm].T, {k: v[perm].T for k, v in shares.items()})
+
+
+def _split(y: FloatArray, names: list[str], sizes: list[int]
+           ) -> tuple[dict[str, FloatArray], dict[str, int]]:
+    """The filtered block ``y`` (T, C) by channel group: name -> (size, T) view, and each
+    group's first column."""
+    parts: dict[str, FloatArray] = {}
+    starts: dict[str, int] = {}
+    o = 0
+    for name, s in zip(names, sizes, strict=True):
+        parts[name] = y[:, o:o + s].T
+        starts[name] = o
+        o += s
+    return parts, starts
 
 
 def _running_max(a: FloatArray, seg: _Segment, key: str) -> FloatArray:

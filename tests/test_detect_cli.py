@@ -70,6 +70,18 @@ def test_collision_exit_1_with_reports(logs: dict[str, Path], tmp_path: Path) ->
     sig, lo, hi = (body[:, header.index(f"arm_1_joint/{k}")] for k in ("signal", "lower", "upper"))
     assert np.all((lo <= sig) & (sig <= hi))
     assert (out / "report.md").read_text().count(".png)") == 6
+    # the residual view: report.json's rms / max of envelope.csv's residual column, the
+    # residual table in report.md, and two panels (absolute, residual) per figure
+    res_col = body[:, header.index("arm_3_joint/residual")]
+    assert rep["residual"]["rms"]["arm_3_joint"] == pytest.approx(
+        np.sqrt(np.mean(res_col**2)), rel=1e-9)
+    assert rep["residual"]["max_abs"]["arm_3_joint"] == pytest.approx(
+        np.abs(res_col).max(), rel=1e-9)
+    assert "residual rms" in (out / "report.md").read_text()
+    from PIL import Image
+
+    with Image.open(out / "arm_3_joint.png") as im:
+        assert im.size[1] >= 500           # 2 x 2.8 in at 100 dpi
     assert all((out / f"{j}.png").stat().st_size > 1000 for j in load_config(CONFIG).joints)
     # report.mcap: envelope messages per sample and the event as foxglove.Log
     from mcap.reader import make_reader
@@ -202,7 +214,7 @@ def test_failure_while_streaming_leaves_no_partial_report(logs: dict[str, Path],
     from iacli.detection.detector import Detector
 
     def broken(self, reader, sinks=(), progress=None):  # type: ignore[no-untyped-def]
-        assert len(sinks) == 3
+        assert len(sinks) == 4
         raise RuntimeError("simulated failure while streaming")
 
     monkeypatch.setattr(Detector, "run", broken)
@@ -211,3 +223,26 @@ def test_failure_while_streaming_leaves_no_partial_report(logs: dict[str, Path],
     assert res.exit_code == 3, (res.stdout, res.stderr)
     assert "simulated failure while streaming" in res.stderr
     assert list(out.iterdir()) == []
+
+
+def test_momentum_report_says_form_and_shares(tmp_path: Path) -> None:
+    """The shipped sample through the momentum set-up: report.json names the form, the
+    width share of every term (N·m) and the velocity-noise estimate; report.md says no
+    acceleration was used."""
+    out = tmp_path / "rep"
+    res = runner.invoke(app, ["detect", str(ROOT / "configs" / "lwa4p_detect.yaml"),
+                              str(ROOT / "samples" / "lwa4p" / "detect" / "lwa4p_collision.csv"),
+                              "--out", str(out), "--quiet"])
+    assert res.exit_code == 1, (res.stdout, res.stderr)
+    assert "momentum form, no acceleration" in res.stdout
+    rep = json.loads((out / "report.json").read_text())
+    joints = rep["signal"]["joints"]
+    assert rep["form"] == "momentum"
+    assert set(rep["width_share"]) == {"parameters", "disturbance", "friction_band",
+                                       "velocity_error", "rounding"}
+    assert all(set(v) == set(joints) and min(v.values()) >= 0
+               for v in rep["width_share"].values())
+    assert set(rep["velocity_noise"]) == set(joints)
+    assert all(0 < rep["envelope_width"]["min"][j] <= rep["envelope_width"]["mean"][j]
+               for j in joints)
+    assert all(rep["residual"]["rms"][j] <= rep["residual"]["max_abs"][j] for j in joints)

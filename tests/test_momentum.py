@@ -175,6 +175,8 @@ def test_collision_found_momentum(sims: list[Any]) -> None:
     res = Detector(model).run(MemoryLog(sim.log))
     assert res.events and 1.5 <= res.events[0].t_start <= 2.2
     assert "arm_3_joint" in res.events[0].joints
+    # a segment's first sample (no step yet, width ~0) does not count as the minimum width
+    assert min(np.array(res.width_min) / np.array(res.width_mean)) > 0.05
 
 
 # --------------------------------------------------------------------------- exactness

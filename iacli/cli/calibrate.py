@@ -112,14 +112,13 @@ def calibrate(
     from iacli.config import load_config
     from iacli.errors import LogError, UsageError
     from iacli.reports.calibrate_report import (
-        ResidualBuffer,
         calibrated_yaml,
         report_dict,
         summary_table,
         write_report,
         write_yaml,
     )
-    from iacli.reports.detect_report import json_safe
+    from iacli.reports.detect_report import ResidualBuffer, json_safe
 
     m = parse_margin(margin)
     cfg = load_config(config)

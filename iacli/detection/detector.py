@@ -319,7 +319,7 @@ class Detector:
             if pool is not None:
                 pool.shutdown(cancel_futures=True)
         if mom is not None:
-            width_sum, width_min = mom.width_sum, mom.width_min
+            width_sum, width_min = mom.width_sum, np.nan_to_num(mom.width_min, posinf=0.0)
             first_t, last_t = mom.first_t, mom.last_t
             res.width_share = {k: (v / max(1, res.samples)).tolist()
                                for k, v in mom.share_sum.items()}
@@ -603,7 +603,7 @@ class _MomentumRun:
                 s.push(blk)
             w = mb.upper - mb.lower
             self.width_sum += w.sum(axis=0)
-            self.width_min = np.minimum(self.width_min, w.min(axis=0))
+            self.width_min = np.minimum(self.width_min, mb.width_min())
             for k, v in mb.shares.items():
                 self.share_sum[k] += v.sum(axis=0)
         self.res.samples += len(p.t)

@@ -162,13 +162,20 @@ class FirStream:
 @dataclass
 class MomentumBlock:
     """Filtered values of one block: ``signal``, ``lower``, ``upper``, ``nominal`` (T, n),
-    configured order, signal unit; ``shares`` per term (name -> (T, n) half-widths, N·m)."""
+    configured order, signal unit; ``shares`` per term (name -> (T, n) half-widths, N·m);
+    ``stepped`` (T,) false at a segment's first sample (no step yet: everything is 0)."""
 
     signal: FloatArray
     lower: FloatArray
     upper: FloatArray
     nominal: FloatArray
     shares: dict[str, FloatArray]
+    stepped: NDArray[np.bool_]
+
+    def width_min(self) -> FloatArray:
+        """(n,) smallest ``upper - lower`` over the stepped samples (inf if none)."""
+        w = np.where(self.stepped[:, None], self.upper - self.lower, np.inf)
+        return np.asarray(w.min(axis=0)) if len(w) else np.full(self.upper.shape[1], np.inf)
 
 
 @dataclass
@@ -430,7 +437,8 @@ class MomentumEnvelope:
         nominal = np.clip(nominal, lower, upper)
         perm = self.perm
         return MomentumBlock(parts["signal"][perm].T, lower[perm].T, upper[perm].T,
-                             nominal[perm].T, {k: v[perm].T for k, v in shares.items()})
+                             nominal[perm].T, {k: v[perm].T for k, v in shares.items()},
+                             step)
 
 
 def _split(y: FloatArray, names: list[str], sizes: list[int]

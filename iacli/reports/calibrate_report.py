@@ -13,10 +13,9 @@ from iacli import __version__
 from iacli.calibration.calibrate import CalibrationResult, Quantity
 from iacli.calibration.evaluate import Comparison
 from iacli.config_write import dump_config, fnum
-from iacli.detection.detector import DetectedBlock
 from iacli.io.atomic import atomic_open
 from iacli.io.hashing import sha256_path
-from iacli.reports.detect_report import PlotBuffer, write_json
+from iacli.reports.detect_report import ResidualBuffer, write_json
 
 
 def short_key(key: str) -> str:
@@ -25,15 +24,6 @@ def short_key(key: str) -> str:
     if key.startswith("uncertainty."):
         return key.split(".", 2)[-1]
     return key.split(".", 1)[-1] if key.count(".") >= 2 else key
-
-
-class ResidualBuffer(PlotBuffer):
-    """A :class:`PlotBuffer` of the residual: filtered signal and bounds minus the
-    filtered nominal model of the run's own config."""
-
-    def push(self, b: DetectedBlock) -> None:
-        super().push(DetectedBlock(b.t, b.index, b.signal - b.c0, b.lower - b.c0,
-                                   b.upper - b.c0, b.c0, b.excess))
 
 
 def _line_key(q: Quantity) -> str:

@@ -190,6 +190,7 @@ def result_dict(result: DetectionResult, inputs: dict[str, Path]) -> dict[str, A
         "duration_s": result.duration_s,
         "t_first": result.t_first,
         "method": result.method,
+        "form": result.form,
         "signal": {"unit": result.unit, "joints": list(result.joints)},
         "acceleration_source": result.acceleration_source,
         "filter": result.filter,
@@ -197,6 +198,10 @@ def result_dict(result: DetectionResult, inputs: dict[str, Path]) -> dict[str, A
         "time_source": rep.time_source,
         "envelope_width": {"mean": dict(zip(result.joints, result.width_mean, strict=False)),
                            "min": dict(zip(result.joints, result.width_min, strict=False))},
+        "width_share": {term: dict(zip(result.joints, v, strict=True))
+                        for term, v in result.width_share.items()},
+        "velocity_noise": (None if result.velocity_noise is None
+                           else dict(zip(result.joints, result.velocity_noise, strict=True))),
         "differentiated_acceleration_noise": (
             None if result.accel_noise is None
             else dict(zip(result.joints, result.accel_noise, strict=True))),
@@ -233,33 +238,74 @@ def _json_default(o: object) -> object:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def event_figure(path: Path, buf: PlotBuffer, result: DetectionResult, k: int) -> None:
-    """One joint: filtered signal against its filtered thresholds, events shaded (the
-    paper's Fig. 10 idea)."""
+class ResidualBuffer(PlotBuffer):
+    """A :class:`PlotBuffer` of the residual: filtered signal and bounds minus the
+    filtered nominal model ``c0`` (the band centred on the model, paper Fig. 10); it also
+    keeps per joint the residual's sum of squares and largest magnitude (signal unit)."""
+
+    def __init__(self, n: int, bins: int = 3000) -> None:
+        super().__init__(n, bins)
+        self.count = 0
+        self.sumsq = np.zeros(n)
+        self.max_abs = np.zeros(n)
+
+    def push(self, b: DetectedBlock) -> None:
+        res = b.signal - b.c0
+        self.count += len(b.t)
+        self.sumsq += np.square(res).sum(axis=0)
+        if len(b.t):
+            self.max_abs = np.maximum(self.max_abs, np.abs(res).max(axis=0))
+        super().push(DetectedBlock(b.t, b.index, res, b.lower - b.c0, b.upper - b.c0, b.c0,
+                                   b.excess))
+
+    def summary(self, joints: tuple[str, ...]) -> dict[str, dict[str, float]]:
+        """``rms`` and ``max_abs`` of the residual per joint (signal unit)."""
+        rms = np.sqrt(self.sumsq / max(1, self.count))
+        return {"rms": dict(zip(joints, rms.tolist(), strict=True)),
+                "max_abs": dict(zip(joints, self.max_abs.tolist(), strict=True))}
+
+
+def _band_axes(ax: Any, buf: PlotBuffer, k: int, band: str, line: str) -> None:
+    """Signal (black) and its band (blue) of joint ``k`` from a buffer's min/max series."""
+    s = buf.series()
+    n = buf.n
+    t = s[:, 0]
+    mn, mx = s[:, 1:1 + 3 * n], s[:, 1 + 3 * n:]
+    ax.fill_between(t, mn[:, n + k], mx[:, 2 * n + k], color="tab:blue", alpha=0.25, lw=0,
+                    label=band)
+    ax.plot(t, mn[:, n + k], color="tab:blue", lw=0.6)
+    ax.plot(t, mx[:, 2 * n + k], color="tab:blue", lw=0.6)
+    ax.fill_between(t, mn[:, k], mx[:, k], color="k", alpha=0.8, lw=0.6, label=line)
+
+
+def event_figure(path: Path, buf: PlotBuffer, result: DetectionResult, k: int,
+                 resid: PlotBuffer | None = None) -> None:
+    """One joint: filtered signal against its filtered thresholds (the paper's Fig. 10
+    idea) and, with ``resid`` (a :class:`ResidualBuffer`), below it the residual against
+    the guaranteed band centred on the nominal model; events shaded."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    s = buf.series()
-    n = buf.n
-    t = s[:, 0]
-    mn, mx = s[:, 1:1 + 3 * n], s[:, 1 + 3 * n:]
-    fig, ax = plt.subplots(figsize=(9.0, 2.8))
-    ax.fill_between(t, mn[:, n + k], mx[:, 2 * n + k], color="tab:blue", alpha=0.25, lw=0,
-                    label="filtered envelope")
-    ax.plot(t, mn[:, n + k], color="tab:blue", lw=0.6)
-    ax.plot(t, mx[:, 2 * n + k], color="tab:blue", lw=0.6)
-    ax.fill_between(t, mn[:, k], mx[:, k], color="k", alpha=0.8, lw=0.6,
-                    label="filtered signal")
-    for e in result.events:
-        if result.joints[k] in e.peaks:
-            ax.axvspan(e.t_start, max(e.t_end, e.t_start + 1e-3), color="tab:red", alpha=0.3)
-    ax.set_title(result.joints[k], fontsize=9)
-    ax.set_xlabel("time [s]", fontsize=8)
-    ax.set_ylabel(result.unit_label, fontsize=8)
-    ax.tick_params(labelsize=7)
-    ax.legend(fontsize=7, loc="upper right")
+    rows = 1 if resid is None else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(9.0, 2.8 * rows), sharex=True, squeeze=False)
+    _band_axes(axes[0, 0], buf, k, "filtered envelope", "filtered signal")
+    if resid is not None:
+        ax = axes[1, 0]
+        _band_axes(ax, resid, k, "guaranteed band - nominal model",
+                   "residual (filtered signal - filtered nominal model)")
+        ax.axhline(0.0, color="0.5", lw=0.5)
+    for ax in axes[:, 0]:
+        for e in result.events:
+            if result.joints[k] in e.peaks:
+                ax.axvspan(e.t_start, max(e.t_end, e.t_start + 1e-3), color="tab:red",
+                           alpha=0.3)
+        ax.set_ylabel(result.unit_label, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0, 0].set_title(result.joints[k], fontsize=9)
+    axes[-1, 0].set_xlabel("time [s]", fontsize=8)
     fig.tight_layout()
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp, dpi=100)
@@ -273,8 +319,8 @@ def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None
     ev = data["events"]
     lines.append(f"**{'COLLISION' if ev else 'no collision'}**: {len(ev)} event(s) in "
                  f"{data['duration_s']:.3f} s, {data['samples']['processed']} samples "
-                 f"(method `{data['method']}`, acceleration from "
-                 f"`{data['acceleration_source']}`, filter `{data['filter'].get('kind')}`).")
+                 f"(method `{data['method']}`, {_form_text(data)}, "
+                 f"filter `{data['filter'].get('kind')}`).")
     lines.append("")
     if ev:
         lines += ["| # | start [s] | end [s] | joints | peak excess (joint) | of its width |",
@@ -294,11 +340,18 @@ def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None
               f"- topics: {data['topics'] or '-'}; time source: {data['time_source']}"]
     for w in data["warnings"]:
         lines.append(f"- warning: {w}")
-    lines += ["", "## Envelope width (filtered, mean / min)", "", "| joint | mean | min |",
-              "|---|---|---|"]
+    res = data.get("residual", {})
+    lines += ["", "## Envelope width and residual (filtered)", "",
+              "| joint | width mean | width min | residual rms | residual max abs |",
+              "|---|---|---|---|---|"]
     for j, w in data["envelope_width"]["mean"].items():
-        lines.append(f"| {j} | {w:.4g} {unit} | {data['envelope_width']['min'][j]:.4g} {unit} |")
-    lines += ["", "## Signal against thresholds", ""]
+        rr = (f"{res['rms'][j]:.4g} {unit} | {res['max_abs'][j]:.4g} {unit}" if res
+              else "- | -")
+        lines.append(f"| {j} | {w:.4g} {unit} | {data['envelope_width']['min'][j]:.4g} "
+                     f"{unit} | {rr} |")
+    lines += ["", "The residual is the filtered signal minus the filtered nominal model; "
+              "an event is a residual outside the guaranteed band (lower plot of each "
+              "figure).", "", "## Signal against thresholds", ""]
     lines += [f"![{f}]({f})" for f in figures]
     lines += ["", "## Inputs", ""]
     for name, info in data["inputs"].items():
@@ -320,10 +373,11 @@ class DetectReport:
         self.csv = EnvelopeCsv(out / "envelope.csv", joints, unit)
         self.mcap = McapReport(out / "report.mcap", joints, unit)
         self.plots = PlotBuffer(len(joints))
+        self.resid = ResidualBuffer(len(joints))
 
     @property
-    def sinks(self) -> tuple[EnvelopeCsv, McapReport, PlotBuffer]:
-        return self.csv, self.mcap, self.plots
+    def sinks(self) -> tuple[EnvelopeCsv, McapReport, PlotBuffer, ResidualBuffer]:
+        return self.csv, self.mcap, self.plots, self.resid
 
     def abort(self) -> None:
         for f in (self.csv, self.mcap):
@@ -336,10 +390,18 @@ class DetectReport:
         figures = []
         for k, joint in enumerate(self.joints):
             name = f"{joint}.png"
-            event_figure(self.out / name, self.plots, result, k)
+            event_figure(self.out / name, self.plots, result, k, self.resid)
             figures.append(name)
+        data = {**data, "residual": self.resid.summary(self.joints)}
         write_json(self.out / "report.json", data)
         write_markdown(self.out / "report.md", data, figures)
+
+
+def _form_text(data: dict[str, Any]) -> str:
+    """How the envelope was formed, for the summary lines."""
+    if data.get("form") == "momentum":
+        return "momentum form, no acceleration"
+    return f"acceleration from {data['acceleration_source']}"
 
 
 def _pct(rel: float | None) -> str:
@@ -358,7 +420,7 @@ def events_table(data: dict[str, Any]) -> str:
     rel = abs(t0) > 1e5      # epoch stamps: show times from the first sample
     head = (f"{data['log']}: {'COLLISION' if ev else 'no collision'}, {len(ev)} event(s); "
             f"{s['processed']} samples in {data['duration_s']:.3f} s ({data['method']}, "
-            f"acceleration from {data['acceleration_source']})")
+            f"{_form_text(data)})")
     lines = [head]
     if rel and ev:
         lines.append(f"  times from the first sample, t0 = {t0:.6f} s")

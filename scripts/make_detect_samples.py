@@ -30,8 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from iacli import load_config
+from iacli.app.samples import SUFFIX, write_sample_set
 from iacli.dynamics.model import RobotModel, build_model
-from iacli.simulation import SUFFIX, Collision, TrueParams, draw_true_params, write_sample_set
+from iacli.simulation import Collision, TrueParams, draw_true_params
 
 log = logging.getLogger("make_detect_samples")
 ROOT = Path(__file__).resolve().parents[1]

@@ -44,9 +44,10 @@ def simulate(
     of the written numbers). Exit codes: 0 success, 2 bad input.
     """
     set_verbosity(verbose)
+    from iacli.app.samples import write_sample_set
     from iacli.config import load_config
     from iacli.errors import UsageError
-    from iacli.simulation import default_collisions, write_sample_set
+    from iacli.simulation import default_collisions
 
     if params not in {m.value for m in TrueParamsMode}:
         raise UsageError(f"--params: expected random, vertex or nominal, got {params!r}")

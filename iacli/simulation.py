@@ -40,6 +40,9 @@ Self-checks (``truth["checks"]``, free-motion samples)
       (the band makes the sign interval). This covers the reversals: the effort there is
       the controller's nominal-friction command, which some robot of the box explains.
       A sufficient condition for containment in the exact envelope.
+    * the momentum form (``detection.form`` not ``per_sample``) uses no acceleration: the
+      two checks above are reported but not required; the velocity noise must lie within
+      ``velocity_error`` instead.
     * ``residual``: logged effort minus the true model at the measured state, the true
       acceleration and the true friction, i.e. what ``[d]`` must explain (disturbance,
       effort noise, effects of the position and velocity noise).
@@ -68,7 +71,7 @@ from iacli.logs.base import LogChunk
 from iacli.trajectory import Trajectory, waypoint_trajectory
 
 if TYPE_CHECKING:
-    from iacli.dynamics.envelope import Method
+    pass
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -80,7 +83,6 @@ __all__ = [
     "BodyParams",
     "Collision",
     "ControllerSettings",
-    "EnvelopeCheck",
     "Motion",
     "MotionSettings",
     "NoiseSettings",
@@ -88,7 +90,6 @@ __all__ = [
     "SimulationError",
     "TrueParams",
     "draw_true_params",
-    "envelope_check",
     "random_motion",
     "simulate",
 ]
@@ -1016,15 +1017,31 @@ def _self_checks(rm: RobotModel, pm_true: Any, unit: str, qm: FloatArray, vm: Fl
         "units": {"accel": "rad/s^2", "residual, certificate, disturbance": "N·m",
                   "velocity_noise": "rad/s", "effort_noise_bound": unit},
     }
-    band_half = np.minimum(jb.band[:, 1], -jb.band[:, 0])
-    checks["ok"] = {
-        "accel_error_settled": bool(not np.any(over & settled[:, None])),
-        "residual_inside_d": bool(np.all(resid_margin[f] > 0)),
-        "certificate": bool(np.all(cert[f] > 0)),
-        "velocity_noise_inside_band": bool(np.all(np.abs(vm - vt) < band_half)),
-        "no_saturation": checks["saturated_samples"] == 0,
-    }
+    checks["ok"] = _verdicts(rm, checks, over & settled[:, None], resid_margin[f], cert[f],
+                             np.abs(vm - vt))
     return checks
+
+
+def _verdicts(rm: RobotModel, checks: dict[str, Any], over_settled: BoolArray,
+              resid_margin: FloatArray, cert: FloatArray, vnoise: FloatArray
+              ) -> dict[str, bool]:
+    """The pass/fail self-checks of the detector form the config uses (module docstring):
+    the per-sample form (eq. 20) needs the acceleration error, the certificate and the
+    velocity noise inside the zero-velocity band; the momentum form (the default: the
+    simulated log has velocities) needs no acceleration and widens the Coulomb sign
+    interval by ``velocity_error``, which must bound the velocity noise. Arrays (T, n)
+    model order; ``resid_margin``, ``cert`` on the free samples."""
+    jb = rm.joint_box
+    ok = {"residual_inside_d": bool(np.all(resid_margin > 0)),
+          "no_saturation": checks["saturated_samples"] == 0}
+    if rm.config.detection.form == "per_sample":
+        band_half = np.minimum(jb.band[:, 1], -jb.band[:, 0])
+        return {"accel_error_settled": bool(not np.any(over_settled)), **ok,
+                "certificate": bool(np.all(cert > 0)),
+                "velocity_noise_inside_band": bool(np.all(vnoise < band_half))}
+    eps = np.asarray(rm.config.terms.velocity_error_bound())[np.argsort(rm.perm)]
+    checks["form"] = "momentum (accel_error_* and certificate: per-sample form, not checked)"
+    return {**ok, "velocity_noise_inside_velocity_error": bool(np.all(vnoise <= eps))}
 
 
 def _truth(cfg: Config, rm: RobotModel, tp: TrueParams, mode: str, seed: int,
@@ -1084,58 +1101,6 @@ def _truth(cfg: Config, rm: RobotModel, tp: TrueParams, mode: str, seed: int,
         "checks": checks,
         "wall_time_s": round(wall, 3),
     }
-
-
-# --------------------------------------------------------------------------- envelope check
-
-
-@dataclass(frozen=True)
-class EnvelopeCheck:
-    """A simulated log against the detector's envelope (no filtering).
-
-    ``margin`` (T, n): ``min(effort - lower, upper - effort)`` in the log's unit (> 0:
-    inside). ``free_margin_min``: per joint, over the free-motion samples;
-    ``false_alarms``: free samples with some joint outside. ``exits``: per collision, the
-    first sample at or after ``t_start`` (up to ``t_end`` + recovery) with some joint
-    outside, ``delay`` = that time - ``t_start`` (s; ``None``: never), the joints outside
-    then, and the number of samples outside.
-    """
-
-    margin: FloatArray
-    free_margin_min: dict[str, float]
-    false_alarms: int
-    exits: list[dict[str, Any]]
-    method: str
-
-
-def envelope_check(cfg: Config | RobotModel, result: SimResult, method: Method = "exact",
-                   *, recovery: float | None = None) -> EnvelopeCheck:
-    """The envelope of ``result.log`` as the detector computes it (measured q, qd; qdd in
-    desired + ``acceleration_error``), false alarms and detection delays."""
-    from iacli.dynamics.envelope import torque_envelope
-
-    lg = result.log
-    assert lg.desired_acceleration is not None
-    env = torque_envelope(cfg, lg.position, lg.velocity,
-                          (lg.desired_acceleration, lg.desired_acceleration), method=method,
-                          unit=result.unit)
-    margin = np.minimum(lg.effort - env.lower, env.upper - lg.effort)
-    free, names = result.free, result.joints
-    fm = margin[free].min(axis=0) if np.any(free) else np.full(len(names), np.nan)
-    rec = result.truth["recovery_excluded_s"] if recovery is None else recovery
-    exits = []
-    for c in result.truth["collisions"]:
-        span = (lg.t >= c["t_start"] - 1e-12) & (lg.t <= c["t_end"] + rec)
-        idx = np.flatnonzero(span & np.any(margin < 0, axis=1))
-        first = float(lg.t[idx[0]]) if idx.size else None
-        exits.append({"kind": c["kind"], "t_start": c["t_start"], "t_end": c["t_end"],
-                      "first_exit": first,
-                      "delay": None if first is None else first - c["t_start"],
-                      "joints": ([names[j] for j in np.flatnonzero(margin[idx[0]] < 0)]
-                                 if idx.size else []),
-                      "samples_outside": int(idx.size)})
-    return EnvelopeCheck(margin, {j: float(fm[k]) for k, j in enumerate(names)},
-                         int(np.sum(np.any(margin[free] < 0, axis=1))), exits, method)
 
 
 # --------------------------------------------------------------------------- collisions

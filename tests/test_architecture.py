@@ -28,7 +28,7 @@ ALLOWED: dict[str, int] = {
     "iacli/detection/detector.py": 705,      # the momentum path (_MomentumRun)
     "iacli/dynamics/exact.py": 984,          # being edited on main
     "iacli/logs/rosbag.py": 740,             # ROS 1 scan + rosbag2 + sqlite salvage
-    "iacli/simulation.py": 1159,             # being edited on main; to simulation/
+    "iacli/simulation.py": 1124,             # being edited on main; to simulation/
     # functions
     "iacli/calibration/calibrate.py::calibrate": 113,
     "iacli/calibration/identify.py::level1": 114,

@@ -153,26 +153,39 @@ def test_real_process_exit_codes(logs: dict[str, Path]) -> None:
     assert json.loads(run.stdout)["collision"] is True
 
 
-def test_simulate_then_detect(tmp_path: Path) -> None:
+@pytest.mark.parametrize("config", [CONFIG, ROOT / "configs" / "lwa4p_detect.yaml"],
+                         ids=["per_sample", "momentum"])
+def test_simulate_then_detect(tmp_path: Path, config: Path) -> None:
     """`iacli simulate` writes a free and a collision log with ground truth; `iacli detect`
-    finds no event in the first and both injected collisions in the second."""
+    finds no event in the first and both injected collisions in the second. With the
+    momentum set-up (no acceleration_error) the self-checks are the momentum form's and
+    the ground truth's envelope check is the detector's (it agrees with `detect`)."""
     out = tmp_path / "sim"
-    res = runner.invoke(app, ["simulate", str(CONFIG), "--out", str(out), "--duration", "4",
+    res = runner.invoke(app, ["simulate", str(config), "--out", str(out), "--duration", "4",
                               "--seed", "5", "--formats", "csv,ros1"])
     assert res.exit_code == 0, (res.stdout, res.stderr)
+    assert "inside the envelope" in res.stdout and "OUTSIDE" not in res.stdout
     truth = json.loads((out / "ground_truth.json").read_text())
     assert set(truth["logs"]) == {"free", "collision"}
+    checks = truth["logs"]["free"]["checks"]
+    assert all(checks["ok"].values())
+    assert ("velocity_noise_inside_velocity_error" in checks["ok"]) == (config != CONFIG)
     spans = [(c["t_start"], c["t_end"]) for c in truth["logs"]["collision"]["collisions"]]
     assert len(spans) == 2
-    free = runner.invoke(app, ["detect", str(CONFIG), str(out / "free.csv"), "--quiet"])
+    exits = truth["logs"]["collision"]["envelope_check"]["exact"]["exits"]
+    assert all(e["first_exit"] is not None for e in exits)
+    free = runner.invoke(app, ["detect", str(config), str(out / "free.csv"), "--quiet"])
     assert free.exit_code == 0, free.stdout
-    hit = runner.invoke(app, ["detect", str(CONFIG), str(out / "collision.bag"), "--format",
+    hit = runner.invoke(app, ["detect", str(config), str(out / "collision.bag"), "--format",
                               "json", "--quiet"])
     assert hit.exit_code == 1, hit.stdout
     events = json.loads(hit.stdout)["events"]
     for a, b in spans:
         assert any(a <= e["t_start"] <= b + 0.3 for e in events), (a, b, events)
     assert len(events) == 2
+    if config != CONFIG:   # the detector's check: its first exits are detect's events
+        assert sorted(round(e["t_start"], 6) for e in events) == sorted(
+            round(e["first_exit"], 6) for e in exits)
 
 
 def test_simulate_bad_params(tmp_path: Path) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from iacli import load_config
+from iacli.app.samples import envelope_check
 from iacli.config import Config
 from iacli.dynamics.envelope import torque_envelope
 from iacli.dynamics.model import RobotModel, build_model
@@ -23,7 +24,6 @@ from iacli.simulation import (
     SimResult,
     SimulationError,
     draw_true_params,
-    envelope_check,
     random_motion,
     simulate,
 )

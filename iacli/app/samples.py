@@ -9,9 +9,9 @@ simulator's self-checks and the envelope check of the written numbers.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,14 +22,79 @@ from iacli.logs.base import LogChunk
 from iacli.simulation import (
     Collision,
     ParamsMode,
+    SimResult,
     SimulationError,
     TrueParams,
     draw_true_params,
-    envelope_check,
     simulate,
 )
 
+if TYPE_CHECKING:
+    from iacli.dynamics.envelope import Method
+
 FloatArray = NDArray[np.float64]
+
+# --------------------------------------------------------------------------- envelope check
+
+
+@dataclass(frozen=True)
+class EnvelopeCheck:
+    """A simulated log against the detector's envelope (no filtering).
+
+    ``margin`` (T, n): ``min(effort - lower, upper - effort)`` in the log's unit (> 0:
+    inside). ``free_margin_min``: per joint, over the free-motion samples;
+    ``false_alarms``: free samples with some joint outside. ``exits``: per collision, the
+    first sample at or after ``t_start`` (up to ``t_end`` + recovery) with some joint
+    outside, ``delay`` = that time - ``t_start`` (s; ``None``: never), the joints outside
+    then, and the number of samples outside.
+    """
+
+    margin: FloatArray
+    free_margin_min: dict[str, float]
+    false_alarms: int
+    exits: list[dict[str, Any]]
+    method: str
+
+
+def envelope_check(cfg: Config | RobotModel, result: SimResult, method: Method = "exact",
+                   *, recovery: float | None = None) -> EnvelopeCheck:
+    """The envelope of ``result.log`` as the detector computes it (measured q, qd; qdd in
+    desired + ``acceleration_error``), false alarms and detection delays."""
+    from iacli.dynamics.envelope import torque_envelope
+
+    lg = result.log
+    assert lg.desired_acceleration is not None
+    env = torque_envelope(cfg, lg.position, lg.velocity,
+                          (lg.desired_acceleration, lg.desired_acceleration), method=method,
+                          unit=result.unit)
+    margin = np.minimum(lg.effort - env.lower, env.upper - lg.effort)
+    return check_margin(margin, result, method, recovery=recovery)
+
+
+def check_margin(margin: FloatArray, result: SimResult, method: Method, *,
+                 recovery: float | None = None) -> EnvelopeCheck:
+    """:class:`EnvelopeCheck` of the margins (T, n) (signal to the nearer bound, < 0
+    outside; NaN: not evaluated) of ``result.log``'s samples."""
+    lg = result.log
+    free, names = result.free, result.joints
+    fm = (np.nanmin(np.where(np.isnan(margin), np.inf, margin)[free], axis=0)
+          if np.any(free) else np.full(len(names), np.nan))
+    rec = result.truth["recovery_excluded_s"] if recovery is None else recovery
+    exits = []
+    for c in result.truth["collisions"]:
+        span = (lg.t >= c["t_start"] - 1e-12) & (lg.t <= c["t_end"] + rec)
+        idx = np.flatnonzero(span & np.any(margin < 0, axis=1))
+        first = float(lg.t[idx[0]]) if idx.size else None
+        exits.append({"kind": c["kind"], "t_start": c["t_start"], "t_end": c["t_end"],
+                      "first_exit": first,
+                      "delay": None if first is None else first - c["t_start"],
+                      "joints": ([names[j] for j in np.flatnonzero(margin[idx[0]] < 0)]
+                                 if idx.size else []),
+                      "samples_outside": int(idx.size)})
+    return EnvelopeCheck(margin, {j: float(fm[k]) for k, j in enumerate(names)},
+                         int(np.sum(np.any(margin[free] < 0, axis=1))), exits, method)
+
+
 
 #: File name suffix per log format (rosbag2 formats are directories ``<stem>_<fmt>``).
 SUFFIX = {"csv": ".csv", "ros1": ".bag", "mcap": ".mcap", "ros2-mcap": "", "ros2-sqlite3": ""}
@@ -60,7 +125,9 @@ def write_sample_set(
     ``logs``, write each in ``formats`` into ``out`` (names ``stem`` + :data:`SUFFIX`) and
     ``ground_truth.json``. Values are rounded to ``digits`` significant digits first; the
     truth includes the envelope check of the written numbers (exact and IANEA: false
-    alarms, free-motion margins, detection delay per collision). Returns the truth document.
+    alarms, free-motion margins, detection delay per collision): the per-sample envelope
+    (:func:`~iacli.simulation.envelope_check`) for a ``per_sample`` config, else the
+    detector itself (:func:`detector_check`). Returns the truth document.
     """
     import json
     import shutil
@@ -99,7 +166,8 @@ def write_sample_set(
         truth.pop("wall_time_s", None)
         checks = {}
         for method in ("exact", "ianea"):
-            chk = envelope_check(rm, res, method)
+            chk = (envelope_check(rm, res, method) if cfg.detection.form == "per_sample"
+                   else detector_check(rm, res, method))
             checks[method] = {"false_alarms": chk.false_alarms,
                               "free_margin_min": chk.free_margin_min, "exits": chk.exits}
         docs[stem] = {"files": files, "rounding": f"{digits} significant digits, every value",
@@ -109,3 +177,31 @@ def write_sample_set(
     (out / "ground_truth.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n",
                                            encoding="utf-8")
     return doc
+
+
+class _Blocks:
+    """A detector sink keeping the margins of every processed sample."""
+
+    def __init__(self, t: int, n: int) -> None:
+        self.margin = np.full((t, n), np.nan)
+
+    def push(self, b: Any) -> None:
+        self.margin[b.index] = np.minimum(b.signal - b.lower, b.upper - b.signal)
+
+
+def detector_check(rm: RobotModel, result: SimResult, method: Method = "exact"
+                   ) -> EnvelopeCheck:
+    """The simulated log through :class:`~iacli.detection.detector.Detector` in the
+    config's form, as ``iacli detect`` runs it: margins of the filtered signal to the
+    filtered bounds (signal unit; NaN where a sample was skipped), false alarms on the
+    free samples, the first exit per collision."""
+    from iacli.detection.detector import Detector
+    from iacli.logs.base import MemoryLog
+
+    lg = result.log
+    sink = _Blocks(len(lg.t), len(result.joints))
+    with_index = replace(lg, index=np.arange(len(lg.t), dtype=np.int64))
+    res = Detector(rm, method).run(MemoryLog(with_index), sinks=(sink,))
+    if res.form == "momentum" and len(lg.t):
+        sink.margin[0] = np.nan    # starts the recursion: no step yet, signal and band 0
+    return check_margin(sink.margin, result, method)

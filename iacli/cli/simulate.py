@@ -72,5 +72,8 @@ def simulate(
         det = ", ".join(f"{e['kind']} at {e['t_start']:.3f} s: "
                         + ("not visible" if e["delay"] is None else
                            f"leaves the envelope after {1e3 * e['delay']:.0f} ms")
-                        for e in exits) or "free motion, inside the envelope"
+                        for e in exits) or "free motion"
+        alarms = entry["envelope_check"]["exact"]["false_alarms"]
+        det += (f", {alarms} free-motion sample(s) OUTSIDE the envelope" if alarms
+                else (", inside the envelope" if not exits else ""))
         typer.echo(f"{out / entry['files'][0]}: {det}")

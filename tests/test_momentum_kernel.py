@@ -152,3 +152,69 @@ def test_threads_change_nothing(model: RobotModel) -> None:
     two = mk.rows(model, q, qd, eps, threads=2)
     for key, val in one.items():
         assert np.array_equal(val, two[key]), key
+
+
+def _box_points(b: Any, rng: np.random.Generator, size: int) -> np.ndarray:
+    """(size, 10) link-frame parameter vectors of body ``b``'s box: every vertex of the
+    mass x COM x inertia-scale box, then uniform points."""
+    import itertools
+
+    out = []
+    scales = ((b.inertia_scale.lo, b.inertia_scale.hi) if b.inertia_scale is not None
+              else (None,))
+    for m, cx, cy, cz, s in itertools.product((b.mass.lo, b.mass.hi), *b.com, scales):
+        ic = b.ic_ref * s if s is not None else b.ic_box[:, 0]
+        out.append(b.pi_link(m, np.array([cx, cy, cz]), ic))
+    for _ in range(size):
+        m = rng.uniform(b.mass.lo, b.mass.hi)
+        c = rng.uniform(b.com[:, 0], b.com[:, 1])
+        ic = (b.ic_ref * rng.uniform(b.inertia_scale.lo, b.inertia_scale.hi)
+              if b.inertia_scale is not None else rng.uniform(b.ic_box[:, 0], b.ic_box[:, 1]))
+        out.append(b.pi_link(m, c, ic))
+    return np.array(out)
+
+
+def test_extremes_of_real_filtered_rows_contain_the_box(model: RobotModel) -> None:
+    """Rows as the detector filters them (structured, unlike random rows: degenerate KKT
+    systems occur): every sampled box point, vertices included, lies within the compiled
+    bounds, which are never looser than numpy's body_extremes (whose centred-form fallback
+    on ill-conditioned systems is looser)."""
+    from iacli.config import FilterSpec
+    from iacli.detection.momentum import RecursiveFilter
+
+    rng = np.random.default_rng(12)
+    t = np.arange(400) * 0.002
+    w = rng.uniform(0.5, 2.0, model.n)
+    q = np.sin(w[:, None] * t) * 1.2
+    qd = np.cos(w[:, None] * t) * 1.2 * w[:, None]
+    k = mk.rows(model, q, qd, np.zeros(model.n))
+    filt = RecursiveFilter(FilterSpec(kind="lowpass", order=1, cutoff_hz=5.0), 500.0)
+    n = model.n
+    bodies = model.uncertain_bodies
+    step = np.concatenate([k["p_ys"][bi][:, 1:] - k["p_ys"][bi][:, :-1]
+                           + 0.5 * (k["b_ys"][bi][:, 1:] + k["b_ys"][bi][:, :-1])
+                           for bi in range(len(bodies))], axis=0)
+    y, _ = filt.apply(step.T, None)
+    tt = y.shape[0]
+    offs = [10 * n * bi for bi in range(len(bodies))]
+    pinom = np.array([b.pi_link(b.mass_nom, b.com_nom, b.ic_nom) for b in bodies])
+    absmax = np.array([pi_absmax(b) for b in bodies])
+    up, lo, nom, mag = (np.zeros((n, tt)) for _ in range(4))
+    mk.rigid_extremes(model, y, offs, pinom, absmax, up, lo, nom, mag)
+    np_up, np_lo = np.zeros((n, tt)), np.zeros((n, tt))
+    vals = np.zeros((n, tt))
+    tol = 1e-9 * (1.0 + mag)
+    for bi, b in enumerate(bodies):
+        yb = y[:, offs[bi]: offs[bi] + 10 * n].reshape(tt, n, 10)
+        ex = body_extremes(b, np.ascontiguousarray(yb.transpose(2, 1, 0)).reshape(10, n * tt))
+        np_up += ex.upper.reshape(n, tt)
+        np_lo += ex.lower.reshape(n, tt)
+        pts = _box_points(b, rng, 24)
+        vb = np.einsum("tip,sp->sit", yb, pts)          # (points, n, T)
+        # each body's own range first (its points with the others at nominal) ...
+        others = nom - np.einsum("tip,p->it", yb, pinom[bi])
+        assert np.all(vb + others <= up + tol) and np.all(vb + others >= lo - tol)
+        vals += vb[rng.integers(len(pts))]
+    # ... then one random point of every body at once
+    assert np.all(vals <= up + tol) and np.all(vals >= lo - tol)
+    assert np.all(up <= np_up + tol) and np.all(lo >= np_lo - tol)

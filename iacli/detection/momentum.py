@@ -15,7 +15,11 @@ step), ``f_m`` the Coulomb term (eq. 21; within the hull of its per-sample inter
 ends) and ``d_m`` in ``[d]``. Every term but ``f`` and ``d`` is linear in ``pi`` (one robot:
 the same ``pi`` at every step), so the filtered model ``y_k = sum_m h_{k-m} x_m`` is
 ``Y_f(k) pi`` + filtered per-sample intervals, and its bound over the box is exact for the
-rigid-body part: the exact machinery of :mod:`iacli.dynamics.exact` on filtered rows.
+rigid-body part: the exact machinery of :mod:`iacli.dynamics.exact` on filtered rows (its
+compiled form, :func:`iacli.dynamics.momentum_kernel.rigid_extremes`, whose per-coordinate
+monotonicity screen avoids most of the numpy version's sound but looser centred-form
+fallbacks on ill-conditioned KKT systems: the band is never wider, often slightly
+narrower).
 
 The filter state is zero at the start of every segment (stream start, interruption,
 skipped sample): the filtered signal and model both sum the steps of the segment only,
@@ -25,8 +29,9 @@ Guaranteed terms besides the parameters:
 
 * velocity error ``|e| <= eps`` (``terms.velocity_error``): through ``p`` it contributes
   ``sum_i c_{k,i} M_i e_i`` with ``c_{k,i} = h_{k-i} w_i - h_{k-i-1} w_{i+1}``, bounded by
-  ``|Dh| * (w B) + |h| * (|Dw| B)`` with ``B_i = |M_i| eps`` (``|M|`` bounded over the box);
-  through ``beta`` by :func:`iacli.dynamics.momentum.beta_velocity_error`, per sample;
+  ``|Dh| * (w B) + |h| * (|Dw| B)`` with ``B_i`` a bound on ``|M_i e|`` over the box;
+  through ``beta`` by a bilinear bound per sample (both from
+  :func:`iacli.dynamics.momentum_kernel.rows`: ``meps``, ``beps``);
 * rounding: rows computed in floating point get ``gamma_K`` times their magnitude bounds
   (the momentum rows through the same ``c`` kernel), the recursive filters
   :data:`FILTER_MARGIN` times ``sum |h|`` times the running maximum of their inputs, the

@@ -159,8 +159,9 @@ def main() -> None:
     for fmt, path in logs.items():
         for form, method in (("momentum", "exact"), ("per_sample", "exact"),
                              ("per_sample", "ianea")):
-            # the momentum form runs in one process (its recursion is sequential)
-            for jobs in (sorted({1, args.jobs}) if form == "per_sample" else [1]):
+            # per_sample: worker processes; momentum: the compiled per-sample kernels split
+            # each block over threads (the recursion itself is sequential)
+            for jobs in sorted({1, args.jobs}):
                 det = Detector(model if form == "momentum" else paper, method, jobs,
                                form=form)
                 t0 = time.perf_counter()

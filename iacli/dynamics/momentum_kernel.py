@@ -361,6 +361,9 @@ def _rows_kernel(
     a4 = np.empty((4, 6, 10))        # momentum / gravity matrices, joint and link frame
     a_p, a_g, a_pt, a_gt = a4[0], a4[1], a4[2], a4[3]
     any_eps = bool(np.any(eps > 0))
+    has_unc = np.zeros(n, dtype=np.bool_)
+    for bi in range(nb):
+        has_unc[b_joint[bi]] = True
     for s in range(s_lo, s_hi):
         _kinematics(s, q, qd, parent, rot0, rk1, rk2, pos0, axis, prism, gravity, rr, pp, w,
                     v, g, tp, t1, t2)
@@ -372,7 +375,7 @@ def _rows_kernel(
             meps[i, s] = 0.0
             beps[i, s] = 0.0
         for k in range(n):
-            if certain[k] == 0 and not np.any(b_joint == k):
+            if certain[k] == 0 and not has_unc[k]:
                 continue
             nd = _ancestor_axes(k, anc, depth, axis, prism, rr, pp, w, v, sx, dx, idx, tr,
                                 tr2, tp, t1, t2, t3)

@@ -67,7 +67,7 @@ _LAZY = {
     "read_trajectory_csv": "iacli.trajectory",
     "Trajectory": "iacli.trajectory",
     "Detector": "iacli.detection.detector",
-    "DetectionResult": "iacli.detection.detector",
+    "DetectionResult": "iacli.detection.results",
     "detect_logs": "iacli.detection.detector",
     "open_log": "iacli.logs",
     "simulate": "iacli.simulation",
@@ -75,7 +75,8 @@ _LAZY = {
 
 if TYPE_CHECKING:
     from iacli.config import Config, load_config
-    from iacli.detection.detector import DetectionResult, Detector, detect_logs
+    from iacli.detection.detector import Detector, detect_logs
+    from iacli.detection.results import DetectionResult
     from iacli.dynamics.envelope import Envelope, torque_envelope
     from iacli.dynamics.model import RobotModel, build_model
     from iacli.logs import open_log

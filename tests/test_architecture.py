@@ -25,7 +25,6 @@ ALLOWED: dict[str, int] = {
     # grown by the momentum form (issue 11) in the session that added this test, raised
     # here explicitly rather than silently; split them next (TODO(issue 16)):
     "iacli/config.py": 738,                  # velocity_error, detection.form/effort_timing
-    "iacli/detection/detector.py": 705,      # the momentum path (_MomentumRun)
     "iacli/dynamics/exact.py": 984,          # being edited on main
     "iacli/logs/rosbag.py": 740,             # ROS 1 scan + rosbag2 + sqlite salvage
     "iacli/simulation.py": 1124,             # being edited on main; to simulation/

@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from iacli.detection.detector import BlockSink, DetectionResult, Detector
+    from iacli.detection.detector import Detector
+    from iacli.detection.results import BlockSink, DetectionResult
 
 SinkFactory = Callable[[], Sequence["BlockSink"]]
 

@@ -18,8 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.config import Config
-from iacli.detection.detector import DetectionResult, Detector, log_spec
+from iacli.detection.detector import Detector, log_spec
 from iacli.detection.filters import impulse_response
+from iacli.detection.results import DetectionResult
 from iacli.dynamics.model import RobotModel
 from iacli.errors import LogError
 

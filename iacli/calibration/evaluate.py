@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from iacli.config import Config
-from iacli.detection.detector import BlockSink, DetectionResult, Detector, log_spec
+from iacli.detection.detector import Detector, log_spec
+from iacli.detection.results import BlockSink, DetectionResult
 from iacli.dynamics.model import build_model
 
 

@@ -28,87 +28,24 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from iacli.config import Config, load_config
-from iacli.detection.events import Event, EventBuilder
+from iacli.detection.events import EventBuilder
 from iacli.detection.filters import BoundFilter, impulse_response
+from iacli.detection.momentum_run import MomentumRun
+from iacli.detection.results import BlockSink, DetectedBlock, DetectionResult, PreparedBlock
 from iacli.dynamics.envelope import torque_envelope
 from iacli.dynamics.model import RobotModel, build_model
 from iacli.errors import LogError
-from iacli.logs.base import LogChunk, LogReader, LogReport, LogSpec
+from iacli.logs.base import LogChunk, LogReader, LogSpec
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
-
-
-class BlockSink(Protocol):
-    """Receives every processed block (reports: envelope.csv, MCAP, plots)."""
-
-    def push(self, block: DetectedBlock) -> None: ...
-
-
-@dataclass(frozen=True)
-class DetectedBlock:
-    """One processed block: ``t`` (T,) s, ``index`` (T,) sample numbers; ``signal``,
-    ``lower``, ``upper`` (T, n) filtered, signal unit; ``residual`` (T, n) = filtered signal
-    minus filtered nominal ``c_0`` (eq. 25); ``c0`` (T, n); ``excess`` (T, n) >= 0 outside."""
-
-    t: FloatArray
-    index: NDArray[np.int64]
-    signal: FloatArray
-    lower: FloatArray
-    upper: FloatArray
-    c0: FloatArray
-    excess: FloatArray
-
-    @property
-    def residual(self) -> FloatArray:
-        return np.asarray(self.signal - self.c0)
-
-
-@dataclass
-class DetectionResult:
-    """Outcome of one log: events and everything the report needs."""
-
-    path: str
-    log: LogReport
-    joints: tuple[str, ...]
-    unit: str
-    method: str
-    acceleration_source: str
-    filter: dict[str, Any]
-    events: list[Event]
-    samples: int = 0
-    skipped: dict[str, int] = field(default_factory=dict)
-    interruptions: list[tuple[float, float]] = field(default_factory=list)
-    width_mean: list[float] = field(default_factory=list)
-    width_min: list[float] = field(default_factory=list)
-    accel_noise: list[float] | None = None
-    velocity_noise: list[float] | None = None
-    """Momentum form: robust estimate of the measured velocity's noise (1 sigma, rad/s)."""
-    form: str = "per_sample"
-    """``"momentum"`` or ``"per_sample"``: the form the envelope was computed in."""
-    width_share: dict[str, list[float]] = field(default_factory=dict)
-    """Momentum form: mean half-width per term and joint (N·m): parameters, disturbance,
-    friction band, velocity error, rounding."""
-    warnings: list[str] = field(default_factory=list)
-    elapsed_s: float = 0.0
-    duration_s: float = 0.0
-    t_first: float | None = None
-
-    @property
-    def collision(self) -> bool:
-        return bool(self.events)
-
-    @property
-    def unit_label(self) -> str:
-        return "A" if self.unit == "current" else "N·m"
 
 
 # --------------------------------------------------------------------------- workers
@@ -153,22 +90,6 @@ def _envelope_job(args: tuple[Any, ...]) -> tuple[FloatArray, FloatArray, FloatA
 
 
 # --------------------------------------------------------------------------- detector
-
-
-@dataclass
-class PreparedBlock:
-    """Samples ready for the envelope: ``t`` (T,) s; ``index`` (T,) sample numbers of the
-    log; ``q``, ``qd``, ``qdd`` (T, n) rad, rad/s, rad/s^2 (``qdd``: the acceleration
-    source, before ``acceleration_error``); ``effort`` (T, n) as logged (signal unit);
-    ``restart`` (T,) the stream is interrupted before this sample (filters restart)."""
-
-    t: FloatArray
-    index: NDArray[np.int64]
-    q: FloatArray
-    qd: FloatArray
-    qdd: FloatArray
-    effort: FloatArray
-    restart: NDArray[np.bool_]
 
 
 class Detector:
@@ -293,7 +214,7 @@ class Detector:
             if progress is not None:
                 progress(res.samples)
 
-        mom: _MomentumRun | None = None
+        mom: MomentumRun | None = None
         form = ""
         try:
             for chunk in reader.chunks(self.chunk):
@@ -304,8 +225,8 @@ class Detector:
                 if p is None:
                     continue
                 if form == "momentum":
-                    if mom is None:
-                        mom = _MomentumRun(self, state, res, builder, sinks)
+                    mom = mom or MomentumRun(self.model, self.spec, self.unit, self.jobs,
+                                             state, res, builder, sinks, self._skip)
                     mom.push(p)
                     if progress is not None:
                         progress(res.samples)
@@ -536,80 +457,6 @@ class Detector:
             st.source = "measured_velocity"
         log.info("acceleration source: %s", st.source)
         return st.source
-
-
-class _MomentumRun:
-    """The momentum-form path of :meth:`Detector.run`: one
-    :class:`~iacli.detection.momentum.MomentumEnvelope` per log, restarted (zero filter
-    state) at every interruption or skipped sample."""
-
-    def __init__(self, det: Detector, state: _StreamState, res: DetectionResult,
-                 builder: EventBuilder, sinks: tuple[BlockSink, ...]) -> None:
-        from iacli.detection.momentum import SHARES, MomentumEnvelope
-
-        try:
-            fs = state.rate()
-        except LogError as err:
-            raise LogError(f"{res.path}: {err}") from None
-        cfg = det.cfg
-        self.env = MomentumEnvelope(det.model, det.spec.filter, fs, det.unit,
-                                    det.spec.effort_timing,
-                                    np.array(cfg.terms.velocity_error_bound()), det.jobs)
-        self.res, self.builder, self.sinks, self.state = res, builder, sinks, state
-        n = cfg.n
-        self.width_sum = np.zeros(n)
-        self.width_min = np.full(n, np.inf)
-        self.share_sum = {k: np.zeros(n) for k in SHARES}
-        self.first_t = self.last_t = math.nan
-        h = self.env.filt.h
-        res.filter = {**vars(det.spec.filter), "sample_rate_hz": fs, "taps": len(h),
-                      "nonnegative_response": self.env.filt.nonneg,
-                      "delay_s": self.env.delay_samples / fs, "form": "momentum",
-                      "effort_timing": det.spec.effort_timing,
-                      "initial_state": "zero at every segment start"}
-
-    def push(self, p: PreparedBlock) -> None:
-        if self.state.pending_filter_restart:
-            p.restart[0] = True
-            self.state.pending_filter_restart = False
-        self.state.note_noise(p.qd, np.diff(p.t, prepend=math.nan), p.restart)
-        rows = self.env.rows(p.q, p.qd, p.effort)
-        if not rows.finite.all():
-            # e.g. an absurd measured velocity: drop, restart the recursion after it
-            bad = ~rows.finite
-            Detector._skip(self.state, self.res, "non-finite envelope", bad, p.t, p.index)
-            restart = p.restart | np.concatenate([[False], bad[:-1]])
-            keep = np.flatnonzero(rows.finite)
-            rows = rows.take(keep)
-            p = PreparedBlock(p.t[keep], p.index[keep], p.q[keep], p.qd[keep], p.qdd[keep],
-                              p.effort[keep], restart[keep])
-            if bad[-1]:
-                self.state.pending_filter_restart = True
-            if p.t.size == 0:
-                return
-        cuts = [0, *np.flatnonzero(p.restart).tolist(), len(p.t)]
-        for a, b in itertools.pairwise(cuts):
-            if b <= a:
-                continue
-            if p.restart[a]:
-                self.env.reset()
-            sl = slice(a, b)
-            mb = self.env.push_rows(p.t[sl], rows.take(sl))
-            excess = self.builder.push(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
-                                       mb.nominal)
-            blk = DetectedBlock(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
-                                mb.nominal, excess)
-            for s in self.sinks:
-                s.push(blk)
-            w = mb.upper - mb.lower
-            self.width_sum += w.sum(axis=0)
-            self.width_min = np.minimum(self.width_min, mb.width_min())
-            for k, v in mb.shares.items():
-                self.share_sum[k] += v.sum(axis=0)
-        self.res.samples += len(p.t)
-        if math.isnan(self.first_t):
-            self.first_t = float(p.t[0])
-        self.last_t = float(p.t[-1])
 
 
 def _fmt_skips(skipped: dict[str, int]) -> str:

@@ -335,8 +335,7 @@ def _rows_kernel(
     p_ys: FloatArray, b_ys: FloatArray, meps: FloatArray, beps: FloatArray,
     s_lo: int, s_hi: int,
 ) -> None:
-    n = parent.shape[0]
-    nb = b_joint.shape[0]
+    n, nb = parent.shape[0], b_joint.shape[0]
     abs_pi = np.abs(rest_pi)
     rr = np.empty((n, 3, 3))
     pp = np.empty((n, 3))
@@ -362,8 +361,7 @@ def _rows_kernel(
     a_p, a_g, a_pt, a_gt = a4[0], a4[1], a4[2], a4[3]
     any_eps = bool(np.any(eps > 0))
     has_unc = np.zeros(n, dtype=np.bool_)
-    for bi in range(nb):
-        has_unc[b_joint[bi]] = True
+    has_unc[b_joint] = True
     for s in range(s_lo, s_hi):
         _kinematics(s, q, qd, parent, rot0, rk1, rk2, pos0, axis, prism, gravity, rr, pp, w,
                     v, g, tp, t1, t2)

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli import __version__
-from iacli.detection.detector import DetectedBlock, DetectionResult
+from iacli.detection.results import DetectedBlock, DetectionResult
 from iacli.io.atomic import AtomicFile, atomic_open
 from iacli.io.hashing import sha256_path
 

@@ -1,0 +1,113 @@
+"""The momentum-form path of the detector: one
+:class:`~iacli.detection.momentum.MomentumEnvelope` per log fed with the detector's
+prepared blocks, restarted at every interruption or skipped sample, its filtered blocks
+sent to the event builder and the report sinks (:mod:`iacli.detection.detector` runs it).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iacli.config import DetectionSpec
+from iacli.detection.events import EventBuilder
+from iacli.detection.momentum import SHARES, MomentumEnvelope
+from iacli.detection.results import BlockSink, DetectedBlock, DetectionResult, PreparedBlock
+from iacli.dynamics.model import RobotModel
+from iacli.errors import LogError
+
+FloatArray = NDArray[np.float64]
+
+
+class StreamState(Protocol):
+    """What the momentum path reads and sets of the detector's stream state."""
+
+    pending_filter_restart: bool
+
+    def rate(self) -> float: ...
+
+    def note_noise(self, qd: FloatArray, dt: FloatArray, restart: NDArray[np.bool_]
+                   ) -> None: ...
+
+
+SkipFn = Callable[[Any, DetectionResult, str, NDArray[np.bool_], FloatArray,
+                   NDArray[np.int64]], None]
+"""``skip(state, result, why, mask, t, index)``: count and locate skipped samples."""
+
+
+class MomentumRun:
+    """The momentum-form path of :meth:`Detector.run`: one
+    :class:`~iacli.detection.momentum.MomentumEnvelope` per log, restarted (zero filter
+    state) at every interruption or skipped sample."""
+
+    def __init__(self, model: RobotModel, spec: DetectionSpec, unit: str, jobs: int,
+                 state: StreamState, res: DetectionResult, builder: EventBuilder,
+                 sinks: tuple[BlockSink, ...], skip: SkipFn) -> None:
+        try:
+            fs = state.rate()
+        except LogError as err:
+            raise LogError(f"{res.path}: {err}") from None
+        cfg = model.config
+        self.env = MomentumEnvelope(model, spec.filter, fs, unit, spec.effort_timing,
+                                    np.array(cfg.terms.velocity_error_bound()), jobs)
+        self.res, self.builder, self.sinks, self.state = res, builder, sinks, state
+        self.skip = skip
+        n = cfg.n
+        self.width_sum = np.zeros(n)
+        self.width_min = np.full(n, np.inf)
+        self.share_sum = {k: np.zeros(n) for k in SHARES}
+        self.first_t = self.last_t = math.nan
+        h = self.env.filt.h
+        res.filter = {**vars(spec.filter), "sample_rate_hz": fs, "taps": len(h),
+                      "nonnegative_response": self.env.filt.nonneg,
+                      "delay_s": self.env.delay_samples / fs, "form": "momentum",
+                      "effort_timing": spec.effort_timing,
+                      "initial_state": "zero at every segment start"}
+
+    def push(self, p: PreparedBlock) -> None:
+        if self.state.pending_filter_restart:
+            p.restart[0] = True
+            self.state.pending_filter_restart = False
+        self.state.note_noise(p.qd, np.diff(p.t, prepend=math.nan), p.restart)
+        rows = self.env.rows(p.q, p.qd, p.effort)
+        if not rows.finite.all():
+            # e.g. an absurd measured velocity: drop, restart the recursion after it
+            bad = ~rows.finite
+            self.skip(self.state, self.res, "non-finite envelope", bad, p.t, p.index)
+            restart = p.restart | np.concatenate([[False], bad[:-1]])
+            keep = np.flatnonzero(rows.finite)
+            rows = rows.take(keep)
+            p = PreparedBlock(p.t[keep], p.index[keep], p.q[keep], p.qd[keep], p.qdd[keep],
+                              p.effort[keep], restart[keep])
+            if bad[-1]:
+                self.state.pending_filter_restart = True
+            if p.t.size == 0:
+                return
+        cuts = [0, *np.flatnonzero(p.restart).tolist(), len(p.t)]
+        for a, b in itertools.pairwise(cuts):
+            if b <= a:
+                continue
+            if p.restart[a]:
+                self.env.reset()
+            sl = slice(a, b)
+            mb = self.env.push_rows(p.t[sl], rows.take(sl))
+            excess = self.builder.push(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
+                                       mb.nominal)
+            blk = DetectedBlock(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
+                                mb.nominal, excess)
+            for s in self.sinks:
+                s.push(blk)
+            w = mb.upper - mb.lower
+            self.width_sum += w.sum(axis=0)
+            self.width_min = np.minimum(self.width_min, mb.width_min())
+            for k, v in mb.shares.items():
+                self.share_sum[k] += v.sum(axis=0)
+        self.res.samples += len(p.t)
+        if math.isnan(self.first_t):
+            self.first_t = float(p.t[0])
+        self.last_t = float(p.t[-1])

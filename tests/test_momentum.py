@@ -179,6 +179,39 @@ def test_collision_found_momentum(sims: list[Any]) -> None:
     assert min(np.array(res.width_min) / np.array(res.width_mean)) > 0.05
 
 
+def test_jobs_pipeline_changes_nothing(sims: list[Any]) -> None:
+    """--jobs 2 (rows of the next block in a thread, kernels split over threads) gives the
+    same blocks, events and figures as one job, a glitch (restart) included."""
+    import dataclasses as dc
+
+    model = build_model(_lwa())
+    lg = sims[1].log
+    vel = np.array(lg.velocity)
+    vel[1234, 2] = 1e308                       # a non-finite row: skipped, restarted
+    lg = dc.replace(lg, velocity=vel)
+
+    class Keep:
+        def __init__(self) -> None:
+            self.blocks: list[Any] = []
+
+        def push(self, b: Any) -> None:
+            self.blocks.append(b)
+
+    out = []
+    for jobs in (1, 2):
+        keep = Keep()
+        res = Detector(model, jobs=jobs, chunk=700).run(MemoryLog(lg), sinks=(keep,))
+        out.append((res, np.concatenate([np.c_[b.signal, b.lower, b.upper, b.c0]
+                                         for b in keep.blocks])))
+    (r1, b1), (r2, b2) = out
+    assert np.array_equal(b1, b2)
+    assert r1.samples == r2.samples and r1.log.skipped == r2.log.skipped
+    assert r1.width_mean == r2.width_mean and r1.width_min == r2.width_min
+    assert r1.velocity_noise == r2.velocity_noise
+    assert [e.as_dict() for e in r1.events] == [e.as_dict() for e in r2.events]
+    assert sum(r1.log.skipped.values()) >= 1
+
+
 # --------------------------------------------------------------------------- exactness
 
 

@@ -82,8 +82,9 @@ def detect(
         help="exact: tightest envelope for the box; ianea: the paper's interval "
         "Newton-Euler (wider, faster).")] = MethodChoice.exact,
     jobs: Annotated[int, typer.Option(
-        "--jobs", "-j", min=0, help="Worker processes for the envelope of long logs (one "
-        "BLAS thread each); 0: one per available CPU.")] = 0,
+        "--jobs", "-j", min=0, help="Parallel workers for long logs (per-sample form: "
+        "processes, one BLAS thread each; momentum form: threads computing the next "
+        "block's rows); same results; 0: one per available CPU.")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q",
                                         help="No progress counter on stderr.")] = False,
     verbose: VerboseOpt = False,

@@ -97,7 +97,8 @@ class Detector:
 
     ``model``: built from the config; ``method`` ``"exact"`` or ``"ianea"`` (the per-sample
     form); ``jobs`` > 1 computes per-sample envelopes of consecutive chunks in worker
-    processes (same results; started from the second chunk on); ``jobs=0``: one per
+    processes (per-sample form; started from the second chunk on) or the next block's
+    momentum rows in threads (momentum form), with the same results; ``jobs=0``: one per
     available CPU. ``form``: overrides ``detection.form`` (``"momentum"``,
     ``"per_sample"`` or ``"auto"``).
     """
@@ -240,7 +241,7 @@ class Detector:
             if pool is not None:
                 pool.shutdown(cancel_futures=True)
         if mom is not None:
-            width_sum, width_min = mom.width_sum, np.nan_to_num(mom.width_min, posinf=0.0)
+            width_sum, width_min = mom.finish()
             first_t, last_t = mom.first_t, mom.last_t
             res.width_share = {k: (v / max(1, res.samples)).tolist()
                                for k, v in mom.share_sum.items()}

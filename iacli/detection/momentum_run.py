@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, Protocol
 
 import numpy as np
@@ -16,7 +18,7 @@ from numpy.typing import NDArray
 
 from iacli.config import DetectionSpec
 from iacli.detection.events import EventBuilder
-from iacli.detection.momentum import SHARES, MomentumEnvelope
+from iacli.detection.momentum import SHARES, MomentumEnvelope, SampleRows
 from iacli.detection.results import BlockSink, DetectedBlock, DetectionResult, PreparedBlock
 from iacli.dynamics.model import RobotModel
 from iacli.errors import LogError
@@ -53,8 +55,13 @@ class MomentumRun:
         except LogError as err:
             raise LogError(f"{res.path}: {err}") from None
         cfg = model.config
+        # jobs > 1: the rows of the next block in a thread (the kernels release the GIL),
+        # split over jobs - 1 threads, while this thread filters the current block
         self.env = MomentumEnvelope(model, spec.filter, fs, unit, spec.effort_timing,
-                                    np.array(cfg.terms.velocity_error_bound()), jobs)
+                                    np.array(cfg.terms.velocity_error_bound()),
+                                    max(1, jobs - 1))
+        self.pool = ThreadPoolExecutor(1) if jobs > 1 else None
+        self.pending: deque[tuple[PreparedBlock, Future[SampleRows]]] = deque()
         self.res, self.builder, self.sinks, self.state = res, builder, sinks, state
         self.skip = skip
         n = cfg.n
@@ -70,11 +77,30 @@ class MomentumRun:
                       "initial_state": "zero at every segment start"}
 
     def push(self, p: PreparedBlock) -> None:
+        """One prepared block; with ``jobs`` > 1 its per-sample rows are computed in a
+        worker thread while the previous block is filtered (results identical)."""
+        if self.pool is None:
+            self._finish(p, self.env.rows(p.q, p.qd, p.effort))
+            return
+        self.pending.append((p, self.pool.submit(self.env.rows, p.q, p.qd, p.effort)))
+        while len(self.pending) > 1:
+            self._finish(*self.pending.popleft())
+
+    def finish(self) -> tuple[FloatArray, FloatArray]:
+        """Process what is pending; the sum (n,) and minimum (n,) of the widths."""
+        while self.pending:
+            self._finish(*self.pending.popleft())
+        if self.pool is not None:
+            self.pool.shutdown()
+        return self.width_sum, np.nan_to_num(self.width_min, posinf=0.0)
+
+    def _finish(self, p: PreparedBlock, rows_in: SampleRows | Future[SampleRows]) -> None:
         if self.state.pending_filter_restart:
             p.restart[0] = True
             self.state.pending_filter_restart = False
-        self.state.note_noise(p.qd, np.diff(p.t, prepend=math.nan), p.restart)
-        rows = self.env.rows(p.q, p.qd, p.effort)
+        with np.errstate(over="ignore", invalid="ignore"):   # a glitch: skipped below
+            self.state.note_noise(p.qd, np.diff(p.t, prepend=math.nan), p.restart)
+        rows = rows_in.result() if isinstance(rows_in, Future) else rows_in
         if not rows.finite.all():
             # e.g. an absurd measured velocity: drop, restart the recursion after it
             bad = ~rows.finite

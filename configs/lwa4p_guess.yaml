@@ -32,7 +32,8 @@ friction:
   zero_velocity_band: {all: [-0.01, 0.01]}   # rad/s
 
 disturbance: {all: [-3.0, 3.0]}              # N·m, guessed
-acceleration_error: {all: [-0.2, 0.2]}       # rad/s^2
+acceleration_error: {all: [-0.2, 0.2]}       # rad/s^2: the per-sample rows of level 2
+velocity_error: {all: 2.0e-4}                # rad/s: the detector's momentum form (default)
 
 uncertainty:
   links:

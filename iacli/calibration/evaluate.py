@@ -34,7 +34,7 @@ def compare(before: Config, after: Config, logs: list[tuple[Path, str]],
     block sink per run (e.g. a plot buffer)."""
     from iacli.logs import open_log
 
-    dets = [Detector(build_model(c), method, jobs, form="per_sample") for c in (before, after)]
+    dets = [Detector(build_model(c), method, jobs) for c in (before, after)]  # their form
     out = []
     for path, role in logs:
         res = []

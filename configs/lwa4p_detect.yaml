@@ -35,7 +35,7 @@ friction:
   zero_velocity_band: {all: [-0.01, 0.01]}   # rad/s    (iacli's choice)
 
 disturbance: {all: [-1.0, 1.0]}              # N·m      (iacli's choice)
-velocity_error: {all: 2.0e-4}                # rad/s: bound of the simulated velocity noise
+velocity_error: {all: 2.1e-4}                # rad/s: the simulated noise (2e-4) + the written logs' rounding
 
 uncertainty:
   links:

@@ -33,7 +33,7 @@ friction:
 
 disturbance: {all: [-3.0, 3.0]}              # N·m, guessed
 acceleration_error: {all: [-0.2, 0.2]}       # rad/s^2: the per-sample rows of level 2
-velocity_error: {all: 2.0e-4}                # rad/s: the detector's momentum form (default)
+velocity_error: {all: 2.1e-4}                # rad/s: noise 2e-4 + rounding; the momentum form (default)
 
 uncertainty:
   links:

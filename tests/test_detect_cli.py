@@ -259,3 +259,19 @@ def test_momentum_report_says_form_and_shares(tmp_path: Path) -> None:
     assert all(0 < rep["envelope_width"]["min"][j] <= rep["envelope_width"]["mean"][j]
                for j in joints)
     assert all(rep["residual"]["rms"][j] <= rep["residual"]["max_abs"][j] for j in joints)
+
+
+def test_simulate_momentum_config_without_velocity_error(tmp_path: Path) -> None:
+    """A momentum-form config that declares no velocity_error cannot explain simulated
+    velocity noise: one line naming the key and the fix, exit 2, nothing written."""
+    text = (ROOT / "configs" / "lwa4p_detect.yaml").read_text().replace(
+        "../samples/", str(ROOT / "samples") + "/")
+    cfg = tmp_path / "novel.yaml"
+    cfg.write_text("\n".join(ln for ln in text.splitlines()
+                             if not ln.startswith("velocity_error")) + "\n")
+    out = tmp_path / "sim"
+    res = runner.invoke(app, ["simulate", str(cfg), "--out", str(out), "--duration", "2"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert "velocity_error.arm_1_joint" in res.stderr and "per_sample" in res.stderr
+    assert not out.exists()

@@ -188,6 +188,7 @@ def test_jobs_pipeline_changes_nothing(sims: list[Any]) -> None:
     lg = sims[1].log
     vel = np.array(lg.velocity)
     vel[1234, 2] = 1e308                       # a non-finite row: skipped, restarted
+    vel[2100, 1] = np.nan                      # a missing velocity (a later block)
     lg = dc.replace(lg, velocity=vel)
 
     class Keep:
@@ -200,16 +201,52 @@ def test_jobs_pipeline_changes_nothing(sims: list[Any]) -> None:
     out = []
     for jobs in (1, 2):
         keep = Keep()
-        res = Detector(model, jobs=jobs, chunk=700).run(MemoryLog(lg), sinks=(keep,))
+        seen: list[int] = []
+        res = Detector(model, jobs=jobs, chunk=700).run(MemoryLog(lg), sinks=(keep,),
+                                                        progress=seen.append)
+        assert seen[-1] == res.samples              # progress reaches the end
         out.append((res, np.concatenate([np.c_[b.signal, b.lower, b.upper, b.c0]
                                          for b in keep.blocks])))
     (r1, b1), (r2, b2) = out
     assert np.array_equal(b1, b2)
     assert r1.samples == r2.samples and r1.log.skipped == r2.log.skipped
+    # the same report order (reasons by first location), whatever order the pipeline met them
+    assert list(r1.log.skipped) == list(r2.log.skipped) and len(r1.log.skipped) >= 2
+    assert list(r1.log.skipped_at) == list(r2.log.skipped_at)
     assert r1.width_mean == r2.width_mean and r1.width_min == r2.width_min
     assert r1.velocity_noise == r2.velocity_noise
     assert [e.as_dict() for e in r1.events] == [e.as_dict() for e in r2.events]
     assert sum(r1.log.skipped.values()) >= 1
+
+
+def test_momentum_errors_stop_the_worker_and_nothing_unchecked_passes(sims: list[Any]
+                                                                     ) -> None:
+    """An error while streaming leaves no worker thread; a log where every sample starts a
+    segment (no sample can be compared) is an error, not a pass; --method ianea is
+    reported as exact with a warning (the momentum form's bound is exact)."""
+    import dataclasses as dc
+    import threading
+
+    from iacli.errors import LogError
+
+    model = build_model(_lwa())
+    lg = sims[0].log
+
+    class Broken(MemoryLog):
+        def chunks(self, size: int = 65536) -> Any:
+            yield from list(super().chunks(700))[:3]
+            raise LogError("broken reader")
+
+    before = {t.ident for t in threading.enumerate()}
+    with pytest.raises(LogError, match="broken reader"):
+        Detector(model, jobs=2, chunk=700).run(Broken(lg))
+    assert {t.ident for t in threading.enumerate()} <= before
+    vel = np.array(lg.velocity)
+    vel[1::2, 2] = np.nan                      # every other sample without velocity
+    with pytest.raises(LogError, match="no sample could be checked"):
+        Detector(model).run(MemoryLog(dc.replace(lg, velocity=vel)))
+    res = Detector(model, "ianea").run(MemoryLog(lg))
+    assert res.method == "exact" and any("--method ianea" in w for w in res.warnings)
 
 
 # --------------------------------------------------------------------------- exactness

@@ -21,6 +21,7 @@ from iacli.dynamics.model import RobotModel, build_model
 from iacli.logs.base import LogChunk
 from iacli.simulation import (
     Collision,
+    NoiseSettings,
     ParamsMode,
     SimResult,
     SimulationError,
@@ -39,7 +40,8 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class EnvelopeCheck:
-    """A simulated log against the detector's envelope (no filtering).
+    """A simulated log against the detector's envelope (per-sample form: unfiltered;
+    momentum form: the detector's filtered bounds).
 
     ``margin`` (T, n): ``min(effort - lower, upper - effort)`` in the log's unit (> 0:
     inside). ``free_margin_min``: per joint, over the free-motion samples;
@@ -139,6 +141,7 @@ def write_sample_set(
         raise SimulationError(f"unknown log format(s) {', '.join(unknown)} "
                               f"(use {', '.join(SUFFIX)})")
     rm = model if model is not None else build_model(cfg)
+    _check_velocity_error(cfg, NoiseSettings().velocity)
     if isinstance(true_params, str):
         true_params = draw_true_params(rm, true_params, rng=np.random.default_rng(seed))
     out.mkdir(parents=True, exist_ok=True)
@@ -150,6 +153,7 @@ def write_sample_set(
         res = simulate(cfg, seed=seed, t0=t0, duration=duration, true_params=true_params,
                        collisions=collisions, model=rm, strict=strict)
         res = replace(res, log=rounded(res.log, digits))
+        _check_written(rm, res, strict)
         files = []
         for fmt in formats:
             path = out / (f"{stem}{SUFFIX[fmt]}" if SUFFIX[fmt] else f"{stem}_{fmt}")
@@ -165,8 +169,9 @@ def write_sample_set(
         truth = dict(res.truth)
         truth.pop("wall_time_s", None)
         checks = {}
-        for method in ("exact", "ianea"):
-            chk = (envelope_check(rm, res, method) if cfg.detection.form == "per_sample"
+        per_sample = cfg.detection.form == "per_sample"
+        for method in ("exact", "ianea") if per_sample else ("exact",):   # momentum: exact
+            chk = (envelope_check(rm, res, method) if per_sample
                    else detector_check(rm, res, method))
             checks[method] = {"false_alarms": chk.false_alarms,
                               "free_margin_min": chk.free_margin_min, "exits": chk.exits}
@@ -179,6 +184,40 @@ def write_sample_set(
     return doc
 
 
+def _check_velocity_error(cfg: Config, noise: float) -> None:
+    """The momentum form (``detection.form`` not ``per_sample``) needs ``velocity_error``
+    to bound the simulated velocity noise: say so before simulating."""
+    if cfg.detection.form == "per_sample":
+        return
+    eps = cfg.terms.velocity_error_bound()
+    low = [j for j, e in zip(cfg.joints, eps, strict=True) if e < noise]
+    if low:
+        raise SimulationError(
+            f"velocity_error.{low[0]}: {eps[cfg.joints.index(low[0])]:g} rad/s is below the "
+            f"simulated velocity noise ({noise:g} rad/s, plus the rounding of the written "
+            f"values) on {len(low)} joint(s): declare velocity_error (e.g. {{all: "
+            f"{1.05 * noise:.3g}}}) for the momentum form, or detection.form: per_sample")
+
+
+def _check_written(rm: RobotModel, res: SimResult, strict: bool) -> None:
+    """The momentum form's velocity-error self-check on the *written* (rounded) velocities:
+    the rounding adds to the simulated noise (in the truth's checks; raises with
+    ``strict``)."""
+    if rm.config.detection.form == "per_sample":
+        return
+    eps = np.array(rm.config.terms.velocity_error_bound())
+    err = np.max(np.abs(res.log.velocity - res.qd_true), axis=0)     # configured order
+    ok = bool(np.all(err <= eps))
+    res.truth["checks"]["ok"]["velocity_noise_inside_velocity_error"] = ok
+    res.truth["checks"]["written_velocity_error_max"] = float(err.max())
+    if strict and not ok:
+        j = int(np.argmax(err - eps))
+        raise SimulationError(
+            f"velocity_error.{rm.config.joints[j]}: {eps[j]:.3g} rad/s is below the written "
+            f"log's velocity error {err[j]:.4g} rad/s (simulated noise plus the rounding to "
+            "the written digits): declare a larger velocity_error")
+
+
 class _Blocks:
     """A detector sink keeping the margins of every processed sample."""
 
@@ -186,7 +225,10 @@ class _Blocks:
         self.margin = np.full((t, n), np.nan)
 
     def push(self, b: Any) -> None:
-        self.margin[b.index] = np.minimum(b.signal - b.lower, b.upper - b.signal)
+        m = np.minimum(b.signal - b.lower, b.upper - b.signal)
+        if b.checked is not None:     # a segment's first sample: not compared
+            m[~b.checked] = np.nan
+        self.margin[b.index] = m
 
 
 def detector_check(rm: RobotModel, result: SimResult, method: Method = "exact"
@@ -201,7 +243,5 @@ def detector_check(rm: RobotModel, result: SimResult, method: Method = "exact"
     lg = result.log
     sink = _Blocks(len(lg.t), len(result.joints))
     with_index = replace(lg, index=np.arange(len(lg.t), dtype=np.int64))
-    res = Detector(rm, method).run(MemoryLog(with_index), sinks=(sink,))
-    if res.form == "momentum" and len(lg.t):
-        sink.margin[0] = np.nan    # starts the recursion: no step yet, signal and band 0
+    Detector(rm, method).run(MemoryLog(with_index), sinks=(sink,))
     return check_margin(sink.margin, result, method)

@@ -227,22 +227,22 @@ class Detector:
                     continue
                 if form == "momentum":
                     mom = mom or MomentumRun(self.model, self.spec, self.unit, self.jobs,
-                                             state, res, builder, sinks, self._skip)
+                                             state, res, builder, sinks, self._skip, progress)
                     mom.push(p)
-                    if progress is not None:
-                        progress(res.samples)
                     continue
                 pending.append((p, envelope(p)))
                 while len(pending) > self.jobs:
                     finish_one()
             while pending:
                 finish_one()
+            if mom is not None:
+                width_sum, width_min, first_t, last_t = mom.finish()
         finally:
             if pool is not None:
                 pool.shutdown(cancel_futures=True)
+            if mom is not None:
+                mom.close()
         if mom is not None:
-            width_sum, width_min = mom.finish()
-            first_t, last_t = mom.first_t, mom.last_t
             res.width_share = {k: (v / max(1, res.samples)).tolist()
                                for k, v in mom.share_sum.items()}
         if res.samples == 0:

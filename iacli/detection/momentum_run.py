@@ -49,7 +49,8 @@ class MomentumRun:
 
     def __init__(self, model: RobotModel, spec: DetectionSpec, unit: str, jobs: int,
                  state: StreamState, res: DetectionResult, builder: EventBuilder,
-                 sinks: tuple[BlockSink, ...], skip: SkipFn) -> None:
+                 sinks: tuple[BlockSink, ...], skip: SkipFn,
+                 progress: Callable[[int], None] | None = None) -> None:
         try:
             fs = state.rate()
         except LogError as err:
@@ -63,7 +64,12 @@ class MomentumRun:
         self.pool = ThreadPoolExecutor(1) if jobs > 1 else None
         self.pending: deque[tuple[PreparedBlock, Future[SampleRows]]] = deque()
         self.res, self.builder, self.sinks, self.state = res, builder, sinks, state
-        self.skip = skip
+        self.skip, self.progress = skip, progress
+        self.stepped = 0             # samples compared (not a segment's first)
+        if res.method != "exact":    # the momentum form's rigid-body bound is exact
+            res.warnings.append(f"--method {res.method} applies to the per-sample form; the "
+                                "momentum form's bound is always exact")
+            res.method = "exact"
         n = cfg.n
         self.width_sum = np.zeros(n)
         self.width_min = np.full(n, np.inf)
@@ -86,13 +92,31 @@ class MomentumRun:
         while len(self.pending) > 1:
             self._finish(*self.pending.popleft())
 
-    def finish(self) -> tuple[FloatArray, FloatArray]:
-        """Process what is pending; the sum (n,) and minimum (n,) of the widths."""
+    def finish(self) -> tuple[FloatArray, FloatArray, float, float]:
+        """Process what is pending; the sum (n,) and minimum (n,) of the widths, the first
+        and last time. A log where no sample could be compared (every sample starts a
+        segment) is a :class:`~iacli.errors.LogError`; unchecked segment starts are
+        counted in a warning when they are more than 1 % of the samples."""
         while self.pending:
             self._finish(*self.pending.popleft())
+        res = self.res
+        unchecked = res.samples - self.stepped
+        if res.samples and not self.stepped:
+            raise LogError(f"{res.path}: no sample could be checked: each of the "
+                           f"{res.samples} usable samples starts a new segment (after an "
+                           "interruption or a skipped sample), where the momentum form has "
+                           "no step yet")
+        if unchecked > 0.01 * res.samples:
+            res.warnings.append(f"{unchecked} of {res.samples} samples start a segment "
+                                "(after an interruption or a skipped sample) and are not "
+                                "checked: the momentum form needs the previous sample")
+        return (self.width_sum, np.nan_to_num(self.width_min, posinf=0.0), self.first_t,
+                self.last_t)
+
+    def close(self) -> None:
+        """Stop the worker thread (also after an error; cancels pending rows)."""
         if self.pool is not None:
-            self.pool.shutdown()
-        return self.width_sum, np.nan_to_num(self.width_min, posinf=0.0)
+            self.pool.shutdown(wait=True, cancel_futures=True)
 
     def _finish(self, p: PreparedBlock, rows_in: SampleRows | Future[SampleRows]) -> None:
         if self.state.pending_filter_restart:
@@ -125,7 +149,8 @@ class MomentumRun:
             excess = self.builder.push(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
                                        mb.nominal)
             blk = DetectedBlock(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
-                                mb.nominal, excess)
+                                mb.nominal, excess, mb.stepped)
+            self.stepped += int(mb.stepped.sum())
             for s in self.sinks:
                 s.push(blk)
             w = mb.upper - mb.lower
@@ -137,3 +162,5 @@ class MomentumRun:
         if math.isnan(self.first_t):
             self.first_t = float(p.t[0])
         self.last_t = float(p.t[-1])
+        if self.progress is not None:
+            self.progress(self.res.samples)

@@ -45,7 +45,9 @@ class BlockSink(Protocol):
 class DetectedBlock:
     """One processed block: ``t`` (T,) s, ``index`` (T,) sample numbers; ``signal``,
     ``lower``, ``upper`` (T, n) filtered, signal unit; ``residual`` (T, n) = filtered signal
-    minus filtered nominal ``c_0`` (eq. 25); ``c0`` (T, n); ``excess`` (T, n) >= 0 outside."""
+    minus filtered nominal ``c_0`` (eq. 25); ``c0`` (T, n); ``excess`` (T, n) >= 0 outside;
+    ``checked`` (T,) the samples actually compared (momentum form: not a segment's first
+    sample, whose signal and band are 0 before any step), ``None``: all."""
 
     t: FloatArray
     index: NDArray[np.int64]
@@ -54,6 +56,7 @@ class DetectedBlock:
     upper: FloatArray
     c0: FloatArray
     excess: FloatArray
+    checked: NDArray[np.bool_] | None = None
 
     @property
     def residual(self) -> FloatArray:

@@ -11,6 +11,7 @@ rad/s^2, effort as logged (N·m or A; the detector's config says which).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -116,12 +117,23 @@ class LogReport:
     unit_note: str = ""
 
     def skip(self, reason: str, count: int = 1, where: tuple[float, int] | None = None) -> None:
-        """Count ``count`` dropped items under ``reason`` (first 5 locations kept)."""
+        """Count ``count`` dropped items under ``reason`` (first 5 locations kept).
+        Reasons stay ordered by their first location (sample or message number), so the
+        report does not depend on the order the pipeline met them in."""
+        new = reason not in self.skipped
         self.skipped[reason] = self.skipped.get(reason, 0) + count
         if where is not None:
             at = self.skipped_at.setdefault(reason, [])
             if len(at) < 5:
                 at.append(where)
+        if new and len(self.skipped) > 1:
+            def first(r: str) -> float:
+                loc = self.skipped_at.get(r)
+                return float(min(i for _, i in loc)) if loc else math.inf
+
+            order = sorted(self.skipped, key=first)
+            self.skipped = {r: self.skipped[r] for r in order}
+            self.skipped_at = {r: self.skipped_at[r] for r in order if r in self.skipped_at}
 
 
 class LogReader(Protocol):

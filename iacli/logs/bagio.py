@@ -25,10 +25,10 @@ import numpy as np
 from iacli.errors import LogError
 from iacli.logs import codec, msgdefs
 from iacli.logs.base import LogChunk, LogReport, LogSpec
+from iacli.logs.hygiene import Hygiene
 from iacli.logs.stream import (
     DESIRED_FIELDS,
     DesiredStream,
-    Hygiene,
     JointMerger,
     check_joints,
     one_line,

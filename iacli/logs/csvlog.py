@@ -32,7 +32,8 @@ import numpy as np
 
 from iacli.errors import LogError
 from iacli.logs.base import FloatArray, LogChunk, LogReport, LogSpec
-from iacli.logs.stream import DESIRED_FIELDS, Block, Hygiene, check_joints, one_line, seconds
+from iacli.logs.hygiene import Block, Hygiene
+from iacli.logs.stream import DESIRED_FIELDS, check_joints, one_line, seconds
 
 log = logging.getLogger(__name__)
 

@@ -1,8 +1,6 @@
 """Stream code shared by every reader: hygiene, joining by name, desired values, topics.
 
-- :class:`Hygiene`: raw sample blocks -> :class:`LogChunk` of at most ``size`` samples with
-  strictly increasing ``t``; drops (and counts) non-finite times/positions/efforts,
-  duplicate and non-monotonic stamps; reports gaps; numbers the samples.
+- :class:`~iacli.logs.hygiene.Hygiene` (its own module): raw sample blocks -> clean chunks.
 - :class:`JointMerger`: JointState message runs -> samples in the configured joint order
   (join by name, subsets of joints per message, docs/logs.md "joining by name").
 - :class:`DesiredStream`: controller-state messages -> desired values interpolated onto the
@@ -23,16 +21,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.errors import LogError
-from iacli.logs.base import FIELDS, FloatArray, LogChunk, LogReport, LogSpec, Span
+from iacli.logs.base import FIELDS, FloatArray, LogChunk, LogReport, LogSpec
 from iacli.logs.codec import Run
+from iacli.logs.hygiene import WARMUP_STEPS, Block
 
 log = logging.getLogger(__name__)
 
 IntArray = NDArray[np.int64]
 DESIRED_FIELDS: tuple[str, ...] = FIELDS[3:]
-#: Steps used for the reference (median) step of gap detection.
-WARMUP_STEPS = 1024
-MAX_GAPS = 1000
 _NS = 1_000_000_000
 
 
@@ -46,176 +42,6 @@ def seconds(ns: IntArray) -> FloatArray:
     """int ns (T,) -> float s (T,), exact to the float64 resolution."""
     ns = np.asarray(ns, dtype=np.int64)
     return (ns // _NS).astype(np.float64) + (ns % _NS).astype(np.float64) * 1e-9
-
-
-@dataclass
-class Block:
-    """Raw samples before hygiene: ``t`` (T,) s, arrays (T, n), ``where`` (T,) source
-    numbers (message number or file line) for the report, ``desired`` field -> (T, n)."""
-
-    t: FloatArray
-    position: FloatArray
-    velocity: FloatArray
-    effort: FloatArray
-    where: IntArray
-    desired: dict[str, FloatArray] | None = None
-
-
-class Hygiene:
-    """Clean raw blocks into chunks of ``size`` samples; fills ``report``.
-
-    ``desired_fields``: the desired fields every block carries (CSV) -- bag readers add
-    desired values after hygiene (:class:`DesiredStream`) and pass ``()``.
-    """
-
-    def __init__(self, report: LogReport, n: int, size: int, gap_factor: float,
-                 desired_fields: Sequence[str] = ()) -> None:
-        if size < 1:
-            raise ValueError("chunk size must be >= 1")
-        self.report = report
-        self.n = n
-        self.size = size
-        self.gap_factor = gap_factor
-        self.desired_fields = tuple(desired_fields)
-        self._last = -np.inf
-        self._count = 0  # samples delivered (index of the next one)
-        self._pending: list[Block] = []
-        self._pending_n = 0
-        self._warm_t: list[FloatArray] = []
-        self._warm_steps = 0
-        self._median: float | None = None
-        self._gap_last_t = np.nan  # time of the last sample scanned for gaps
-        self._inf_velocity = 0
-        self._gaps_dropped = 0
-
-    # -- cleaning -------------------------------------------------------------------------
-
-    def _drop(self, b: Block, bad: NDArray[np.bool_], reason: str) -> Block:
-        if not bad.any():
-            return b
-        k = int(np.flatnonzero(bad)[0])
-        self.report.skip(reason, int(bad.sum()), (float(b.t[k]), int(b.where[k])))
-        keep = ~bad
-        des = None if b.desired is None else {f: a[keep] for f, a in b.desired.items()}
-        return Block(b.t[keep], b.position[keep], b.velocity[keep], b.effort[keep],
-                     b.where[keep], des)
-
-    def _clean(self, b: Block) -> Block:
-        b = self._drop(b, ~np.isfinite(b.t), "non-finite time")
-        b = self._drop(b, np.asarray(~np.isfinite(b.position).all(axis=1)),
-                       "non-finite position")
-        b = self._drop(b, np.asarray(~np.isfinite(b.effort).all(axis=1)), "non-finite effort")
-        inf = np.isinf(b.velocity)
-        if inf.any():
-            self._inf_velocity += int(inf.any(axis=1).sum())
-            b.velocity[inf] = np.nan
-        if len(b.t) == 0:
-            return b
-        prev = np.maximum.accumulate(np.concatenate(([self._last], b.t)))[:-1]
-        b = self._drop(b, b.t == prev, "duplicate stamp")
-        prev = np.maximum.accumulate(np.concatenate(([self._last], b.t)))[:-1]
-        b = self._drop(b, b.t < prev, "non-monotonic stamp")
-        if len(b.t):
-            self._last = float(b.t[-1])
-        return b
-
-    # -- gaps -----------------------------------------------------------------------------
-
-    def _scan_gaps(self, t: FloatArray, first: int) -> None:
-        """Report steps > gap_factor * median step in ``t`` (sample numbers from ``first``)."""
-        assert self._median is not None
-        if np.isnan(self._gap_last_t):
-            full, base = t, first
-        else:
-            full, base = np.concatenate(([self._gap_last_t], t)), first - 1
-        self._gap_last_t = float(t[-1])
-        if len(full) < 2:
-            return
-        steps = np.diff(full)
-        gaps = self.report.gaps
-        for k in np.flatnonzero(steps > self.gap_factor * self._median):
-            i0, i1 = base + int(k), base + int(k) + 1
-            if gaps and gaps[-1].last == i0:
-                gaps[-1].t_end, gaps[-1].last = float(full[k + 1]), i1
-            elif len(gaps) < MAX_GAPS:
-                gaps.append(Span(float(full[k]), float(full[k + 1]), i0, i1))
-            else:
-                self._gaps_dropped += 1
-
-    def _gaps(self, t: FloatArray, first: int, final: bool = False) -> None:
-        if self._median is not None:
-            if len(t):
-                self._scan_gaps(t, first)
-            return
-        if len(t):
-            self._warm_t.append(t)
-            self._warm_steps += len(t)
-        if self._warm_steps > WARMUP_STEPS or (final and self._warm_t):
-            allt = np.concatenate(self._warm_t)
-            self._warm_t = []
-            steps = np.diff(allt)
-            # steps > 0: the stream is strictly increasing after cleaning
-            self._median = float(np.median(steps)) if len(steps) else 1.0
-            self._scan_gaps(allt, first + len(t) - len(allt))
-
-    # -- output ---------------------------------------------------------------------------
-
-    def push(self, block: Block) -> Iterator[LogChunk]:
-        """Clean ``block`` and yield every full chunk now available."""
-        b = self._clean(block)
-        if len(b.t) == 0:
-            return
-        self._gaps(b.t, self._count + self._pending_n)
-        self._pending.append(b)
-        self._pending_n += len(b.t)
-        while self._pending_n >= self.size:
-            yield self._emit(self.size)
-
-    def finish(self) -> Iterator[LogChunk]:
-        """Yield what is left; finalise the report's gaps and warnings."""
-        self._gaps(np.empty(0), self._count + self._pending_n, final=True)
-        while self._pending_n:
-            yield self._emit(min(self.size, self._pending_n))
-        if self._gaps_dropped:
-            self.report.warnings.append(f"{self._gaps_dropped} more gaps after the first "
-                                        f"{MAX_GAPS} are not listed")
-        if self._inf_velocity:
-            self.report.warnings.append(f"{self._inf_velocity} samples have an infinite "
-                                        "velocity: set to NaN (not logged)")
-
-    def _emit(self, k: int) -> LogChunk:
-        parts: list[Block] = []
-        got = 0
-        while got < k:
-            b = self._pending[0]
-            need = k - got
-            if len(b.t) <= need:
-                parts.append(self._pending.pop(0))
-                got += len(b.t)
-            else:
-                des = None if b.desired is None else {f: a[:need] for f, a in b.desired.items()}
-                parts.append(Block(b.t[:need], b.position[:need], b.velocity[:need],
-                                   b.effort[:need], b.where[:need], des))
-                rest = None if b.desired is None else {f: a[need:]
-                                                       for f, a in b.desired.items()}
-                self._pending[0] = Block(b.t[need:], b.position[need:], b.velocity[need:],
-                                         b.effort[need:], b.where[need:], rest)
-                got = k
-        self._pending_n -= k
-
-        def cat(arrs: list[FloatArray]) -> FloatArray:
-            return arrs[0].copy() if len(arrs) == 1 else np.concatenate(arrs)
-
-        des = {f: cat([p.desired[f] if p.desired is not None else
-                       np.full((len(p.t), self.n), np.nan) for p in parts])
-               for f in self.desired_fields}
-        index = np.arange(self._count, self._count + k, dtype=np.int64)
-        self._count += k
-        self.report.samples += k
-        return LogChunk(cat([p.t for p in parts]), cat([p.position for p in parts]),
-                        cat([p.velocity for p in parts]), cat([p.effort for p in parts]),
-                        des.get("desired_position"), des.get("desired_velocity"),
-                        des.get("desired_acceleration"), index)
 
 
 # -- joining JointState messages by name --------------------------------------------------

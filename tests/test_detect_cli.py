@@ -275,3 +275,24 @@ def test_simulate_momentum_config_without_velocity_error(tmp_path: Path) -> None
     assert len(res.stderr.strip().splitlines()) == 1
     assert "velocity_error.arm_1_joint" in res.stderr and "per_sample" in res.stderr
     assert not out.exists()
+
+
+def test_a_future_time_stamp_does_not_hide_the_collisions_after_it(tmp_path: Path) -> None:
+    """One row stamped 1e6 s before both collisions of the shipped log: it alone is skipped
+    (counted, located), the rest is evaluated and both collisions are found (exit 1)."""
+    src = ROOT / "samples" / "lwa4p" / "detect" / "lwa4p_collision.csv"
+    lines = src.read_text().splitlines()
+    head = next(i for i, ln in enumerate(lines) if ln and not ln.startswith("#"))
+    row = head + 1 + 500                          # t ~ 2 s, before the hit at 3 s
+    cols = lines[row].split(",")
+    cols[0] = "1000000.0"
+    lines[row] = ",".join(cols)
+    log = tmp_path / "glitch.csv"
+    log.write_text("\n".join(lines) + "\n")
+    res = runner.invoke(app, ["detect", str(ROOT / "configs" / "lwa4p_detect.yaml"), str(log),
+                              "--format", "json", "--quiet"])
+    assert res.exit_code == 1, (res.stdout, res.stderr)
+    rep = json.loads(res.stdout)
+    assert len(rep["events"]) == 2
+    skipped = rep["samples"]["skipped"]
+    assert sum(skipped.values()) == 1 and any("glitch" in k for k in skipped), skipped

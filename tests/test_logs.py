@@ -1034,3 +1034,45 @@ def test_message_runs_groups_and_keeps_messages_before_an_error() -> None:
     assert got[1][1] == [RUN, RUN + 1, RUN + 2] and got[3][2] == [b"a"]
     with pytest.raises(OSError, match="cut"):
         next(it)
+
+
+# ------------------------------------------------------------------------ time-stamp glitches
+
+
+def _hyg_blocks(ts: list[list[float]]) -> tuple[np.ndarray, LogReport]:
+    from iacli.logs.hygiene import Block, Hygiene
+
+    rep = LogReport("x", "csv")
+    hyg = Hygiene(rep, 1, 4, 10.0)
+    out: list[np.ndarray] = []
+    where = 0
+    for t in ts:
+        n = len(t)
+        b = Block(np.array(t, float), np.zeros((n, 1)), np.zeros((n, 1)), np.zeros((n, 1)),
+                  np.arange(where, where + n))
+        where += n
+        out += [c.t for c in hyg.push(b)]
+    out += [c.t for c in hyg.finish()]
+    return (np.concatenate(out) if out else np.zeros(0)), rep
+
+
+@pytest.mark.parametrize("blocks", [
+    [[0.0, 0.1, 0.2, 1e6, 0.3, 0.4, 0.5]],              # inside a block
+    [[0.0, 0.1, 0.2, 1e6], [0.3, 0.4, 0.5]],            # the last sample of a block
+    [[0.0, 0.1, 0.2], [1e6], [0.3, 0.4, 0.5]],          # a block of its own
+    [[1e6, 0.0, 0.1, 0.2, 0.3, 0.4, 0.5]],              # the first sample (never accepted)
+])
+def test_an_isolated_future_stamp_drops_itself_not_the_rest(blocks: list[list[float]]
+                                                            ) -> None:
+    t, rep = _hyg_blocks(blocks)
+    expect = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
+    np.testing.assert_array_equal(t, expect)
+    assert sum(rep.skipped.values()) == 1, rep.skipped
+
+
+def test_a_backward_clock_jump_is_not_a_glitch() -> None:
+    """After a real backward jump (a clock reset), later samples stay non-monotonic (the
+    previous sample is not dropped: it was not above the next one's successor)."""
+    t, rep = _hyg_blocks([[0.0, 0.1, 0.2, 0.3, 0.05, 0.06, 0.07]])
+    np.testing.assert_array_equal(t, [0.0, 0.1, 0.2, 0.3])
+    assert rep.skipped == {"non-monotonic stamp": 3}

@@ -52,6 +52,7 @@ class Hygiene:
         self.gap_factor = gap_factor
         self.desired_fields = tuple(desired_fields)
         self._last = -np.inf
+        self._held: Block | None = None   # the last raw sample, until the next block
         self._count = 0  # samples delivered (index of the next one)
         self._pending: list[Block] = []
         self._pending_n = 0
@@ -74,7 +75,21 @@ class Hygiene:
         return Block(b.t[keep], b.position[keep], b.velocity[keep], b.effort[keep],
                      b.where[keep], des)
 
-    def _clean(self, b: Block) -> Block:
+    def _glitches(self, b: Block, next_t: float) -> Block:
+        """Drop isolated forward time-stamp glitches: a sample stamped later than the next
+        one while the next one follows the previous (``t[k-1] < t[k+1] < t[k]``): dropping
+        it, not everything after it, restores the order (a clock reset stays a backward
+        jump: later samples are then dropped as non-monotonic). ``next_t``: the stamp of
+        the sample after ``b`` (``nan``: the stream ends)."""
+        if len(b.t) == 0:
+            return b
+        nxt = np.concatenate([b.t[1:], [next_t]])
+        prv = np.concatenate([[self._last], b.t[:-1]])
+        with np.errstate(invalid="ignore"):
+            glitch = (b.t > nxt) & (nxt > prv)
+        return self._drop(b, glitch, "time-stamp glitch (isolated, later than the next)")
+
+    def _clean(self, b: Block, next_t: float = np.nan) -> Block:
         b = self._drop(b, ~np.isfinite(b.t), "non-finite time")
         b = self._drop(b, np.asarray(~np.isfinite(b.position).all(axis=1)),
                        "non-finite position")
@@ -85,6 +100,7 @@ class Hygiene:
             b.velocity[inf] = np.nan
         if len(b.t) == 0:
             return b
+        b = self._glitches(b, next_t)
         prev = np.maximum.accumulate(np.concatenate(([self._last], b.t)))[:-1]
         b = self._drop(b, b.t == prev, "duplicate stamp")
         prev = np.maximum.accumulate(np.concatenate(([self._last], b.t)))[:-1]
@@ -135,8 +151,17 @@ class Hygiene:
     # -- output ---------------------------------------------------------------------------
 
     def push(self, block: Block) -> Iterator[LogChunk]:
-        """Clean ``block`` and yield every full chunk now available."""
-        b = self._clean(block)
+        """Clean ``block`` and yield every full chunk now available. The last sample is
+        held back until the next block (its glitch test needs the next stamp)."""
+        if self._held is not None:
+            block = _concat(self._held, block)
+        if len(block.t) == 0:
+            return
+        self._held = _slice(block, slice(len(block.t) - 1, None))
+        yield from self._accept(self._clean(_slice(block, slice(0, len(block.t) - 1)),
+                                            float(block.t[-1])))
+
+    def _accept(self, b: Block) -> Iterator[LogChunk]:
         if len(b.t) == 0:
             return
         self._gaps(b.t, self._count + self._pending_n)
@@ -147,6 +172,9 @@ class Hygiene:
 
     def finish(self) -> Iterator[LogChunk]:
         """Yield what is left; finalise the report's gaps and warnings."""
+        if self._held is not None:
+            held, self._held = self._held, None
+            yield from self._accept(self._clean(held))
         self._gaps(np.empty(0), self._count + self._pending_n, final=True)
         while self._pending_n:
             yield self._emit(min(self.size, self._pending_n))
@@ -190,3 +218,25 @@ class Hygiene:
                         cat([p.velocity for p in parts]), cat([p.effort for p in parts]),
                         des.get("desired_position"), des.get("desired_velocity"),
                         des.get("desired_acceleration"), index)
+
+
+def _slice(b: Block, sl: slice) -> Block:
+    des = None if b.desired is None else {f: a[sl] for f, a in b.desired.items()}
+    return Block(b.t[sl], b.position[sl], b.velocity[sl], b.effort[sl], b.where[sl], des)
+
+
+def _concat(a: Block, b: Block) -> Block:
+    des = None
+    if a.desired is not None or b.desired is not None:
+        keys = set(a.desired or {}) | set(b.desired or {})
+        n = a.position.shape[1]
+
+        def part(x: Block, f: str) -> FloatArray:
+            got = (x.desired or {}).get(f)
+            return got if got is not None else np.full((len(x.t), n), np.nan)
+
+        des = {f: np.concatenate([part(a, f), part(b, f)]) for f in keys}
+    return Block(np.concatenate([a.t, b.t]), np.concatenate([a.position, b.position]),
+                 np.concatenate([a.velocity, b.velocity]),
+                 np.concatenate([a.effort, b.effort]), np.concatenate([a.where, b.where]),
+                 des)

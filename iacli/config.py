@@ -19,11 +19,10 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from iacli.dynamics.interval import exact_down, exact_up
 from iacli.dynamics.urdf import UrdfInfo, read_urdf
 from iacli.errors import ConfigError, ModelError
+from iacli.io.yamlsafe import load_yaml
 
 _FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)$")
 """Numbers in exponent form without a dot, which YAML 1.1 loads as strings."""
@@ -722,17 +721,7 @@ def load_config(path: str | Path) -> Config:
         raise ConfigError(f"{p}: config file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{p}: cannot read config ({exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.reader.ReaderError as exc:
-        line = text[: exc.position].count("\n") + 1
-        raise ConfigError(f"{p}: line {line}: invalid YAML: {exc.reason} "
-                          f"(character {exc.character!r})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise ConfigError(f"{p}: {where}{problem}") from None
+    data = load_yaml(text, p)     # duplicate keys, aliases, deep nesting: refused
     if data is None:
         raise ConfigError(f"{p}: the file is empty")
     return parse_config(data, p)

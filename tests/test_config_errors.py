@@ -473,6 +473,34 @@ def test_invalid_yaml_unclosed_bracket_names_the_line(tmp_path: Path) -> None:
     check_config_error(path, re.compile(re.escape(f"{path}: line 4: ") + r"\S.*"))
 
 
+def test_duplicate_key_is_an_error(tmp_path: Path) -> None:
+    """The last of two equal keys used to win silently (a second disturbance widened the
+    envelope 50x)."""
+    text = (f"robot:\n  urdf: {URDF}\ndisturbance: {{all: [-1, 1]}}\n"
+            "disturbance: {all: [-50, 50]}\n")
+    path = write_text(tmp_path, text)
+    check_config_error(path, f"{path}: line 4: duplicate key 'disturbance' (first at line 3)")
+
+
+def test_nested_duplicate_key_is_an_error(tmp_path: Path) -> None:
+    text = (f"robot:\n  urdf: {URDF}\nfriction:\n  viscous: {{all: 1}}\n  coulomb: {{all: 1}}\n"
+            "  viscous: {all: 2}\n")
+    path = write_text(tmp_path, text)
+    check_config_error(path, f"{path}: line 6: duplicate key 'viscous' (first at line 4)")
+
+
+@pytest.mark.parametrize("text,expect", [
+    ("a: &x [1, 2]\nb: *x\n", "line 2: YAML aliases"),
+    # a billion-laughs document: refused at the first alias, no expansion at all
+    ("a: &a [x, x, x, x, x, x, x, x, x]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+     "c: [*b, *b, *b, *b, *b, *b, *b, *b, *b]\n", "line 2: YAML aliases"),
+    ("a: " + "[" * 5000 + "]" * 5000 + "\n", "line 1: nested deeper than 64 levels"),
+])
+def test_aliases_and_deep_nesting_refused(tmp_path: Path, text: str, expect: str) -> None:
+    path = write_text(tmp_path, text)
+    check_config_error(path, re.compile(re.escape(f"{path}: {expect}") + r".*"))
+
+
 def test_config_not_utf8(tmp_path: Path) -> None:
     path = write_text(tmp_path, b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe")
     check_config_error(path, re.compile(re.escape(f"{path}: cannot read config (") + r".+\)"))

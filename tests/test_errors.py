@@ -40,6 +40,11 @@ def test_the_infeasible_finding_exits_1() -> None:
     (ValueError("boom"), 3, "iacli: internal error: ValueError: boom (a bug: please report "
      "it; -v shows the traceback)"),
     (OSError(13, "Permission denied", "out.csv"), 2, "iacli: error: out.csv: Permission denied"),
+    # a message quoting a huge value (4 MB) or spanning lines: one line, cut, saying so
+    (errors.ConfigError("c.yaml: disturbance: not an interval: " + "9" * 4_000_000), 2,
+     "iacli: error: c.yaml: disturbance: not an interval: " + "9" * 308
+     + " ... (3999692 more characters)"),
+    (errors.LogError("x.csv:\n  row 3\n  bad"), 2, "iacli: error: x.csv: row 3 bad"),
 ])
 def test_handle_errors_takes_the_exit_code_from_the_class(exc: Exception, code: int,
                                                           line: str) -> None:

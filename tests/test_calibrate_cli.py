@@ -79,7 +79,8 @@ def test_bad_paths(tmp_path: Path) -> None:
     cases = [
         ([str(tmp_path / "nope.csv"), "--out", str(tmp_path / "c.yaml")], "log not found"),
         ([str(FREE), "--out", str(tmp_path)], "must be a YAML file path"),
-        ([str(FREE), "--out", str(GUESS)], "would overwrite the declared config"),
+        ([str(FREE), "--out", str(GUESS)], "refusing to overwrite an input"),
+        ([str(FREE), "--out", str(FREE)], "refusing to overwrite an input"),
         ([str(FREE), "--out", str(tmp_path / "c.txt")], "must end in .yaml or .yml"),
         ([str(FREE), "--out", str(tmp_path / "c.yaml"), "--report", str(tmp_path / "c.yaml")],
          "--report must differ from --out"),

@@ -294,3 +294,37 @@ def test_verbose_logs_to_stderr_only(torque_run: tuple[str, list[str], np.ndarra
     assert quiet.returncode == 0, quiet.stderr
     assert quiet.stdout == torque_run[0]
     assert "INFO" not in quiet.stderr
+
+
+def test_no_output_overwrites_or_enters_an_input(tmp_path: Path) -> None:
+    """bounds / scale / detect / simulate refuse an output that is an input (config,
+    trajectory, log) or lies inside an input directory (a rosbag2 bag): one line, exit 2,
+    the input untouched."""
+    import shutil
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text((root / "configs" / "lwa4p_payload.yaml").read_text().replace(
+        "../samples/", str(root / "samples") + "/"))
+    traj = tmp_path / "traj.csv"
+    shutil.copy(root / "samples" / "lwa4p" / "paper_quintic.csv", traj)
+    log = tmp_path / "log.csv"
+    shutil.copy(root / "samples" / "lwa4p" / "detect" / "lwa4p_free.csv", log)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    det_cfg = root / "configs" / "lwa4p_detect.yaml"
+    cases = [
+        (["bounds", str(cfg), "-t", str(traj), "-o", str(traj)], traj),
+        (["bounds", str(cfg), "-t", str(traj), "-o", str(cfg)], cfg),
+        (["scale", str(cfg), "-t", str(traj), "--out", str(cfg)], cfg),
+        (["detect", str(det_cfg), str(log), "--out", str(log)], log),
+        (["detect", str(det_cfg), str(bag), "--out", str(bag / "report")], bag),
+        (["simulate", str(cfg), "--out", str(cfg)], cfg),
+    ]
+    for args, victim in cases:
+        before = victim.read_bytes() if victim.is_file() else sorted(victim.iterdir())
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2, (args, res.stdout, res.stderr)
+        assert len(res.stderr.strip().splitlines()) == 1 and "refusing" in res.stderr, args
+        after = victim.read_bytes() if victim.is_file() else sorted(victim.iterdir())
+        assert before == after, args

@@ -42,10 +42,13 @@ def bounds(
     from iacli.dynamics.envelope import torque_envelope
     from iacli.dynamics.model import build_model
     from iacli.io.atomic import atomic_open
+    from iacli.io.guard import refuse_overwrite
     from iacli.reports.bounds_csv import write_bounds_csv
     from iacli.trajectory import read_trajectory_csv
 
     cfg = load_config(config)
+    if out is not None:
+        refuse_overwrite("--out", out, (config, cfg.robot.urdf, trajectory))
     if unit is UnitChoice.current:
         cfg.require_torque_per_amp("--unit current")
     traj = read_trajectory_csv(trajectory, cfg.joints)

@@ -111,6 +111,7 @@ def calibrate(
     from iacli.calibration.evaluate import compare
     from iacli.config import load_config
     from iacli.errors import LogError, UsageError
+    from iacli.io.guard import refuse_overwrite
     from iacli.reports.calibrate_report import (
         calibrated_yaml,
         report_dict,
@@ -123,6 +124,7 @@ def calibrate(
     m = parse_margin(margin)
     cfg = load_config(config)
     held = list(hold_out or [])
+    refuse_overwrite("--out", out, (config, cfg.robot.urdf, *logs, *held))
     for p in [*logs, *held]:
         if not p.exists():
             raise LogError(f"{p}: log not found")
@@ -130,9 +132,8 @@ def calibrate(
         raise UsageError(f"{out}: --out must be a YAML file path, not a directory")
     if out.suffix.lower() not in (".yaml", ".yml"):
         raise UsageError(f"{out}: --out must end in .yaml or .yml")
-    if out.resolve() == config.resolve():
-        raise UsageError(f"{out}: --out would overwrite the declared config")
     rep_dir = report if report is not None else out.with_name(out.stem + "_report")
+    refuse_overwrite("--report", rep_dir, (config, cfg.robot.urdf, *logs, *held))
     if rep_dir.resolve() == out.resolve():
         raise UsageError(f"{rep_dir}: --report must differ from --out")
     for p in [*logs, *held]:

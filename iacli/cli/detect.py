@@ -103,9 +103,12 @@ def detect(
     from iacli.detection.detector import Detector
     from iacli.dynamics.model import build_model
     from iacli.errors import LogError, UsageError
+    from iacli.io.guard import refuse_overwrite
     from iacli.reports.detect_report import events_table, json_safe, write_json
 
     cfg = load_config(config)
+    if out is not None:
+        refuse_overwrite("--out", out, (config, cfg.robot.urdf, *logs))
     if out is not None and out.exists() and not out.is_dir():
         raise UsageError(f"{out}: --out must be a directory")
     for p in logs:

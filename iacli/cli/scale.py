@@ -44,11 +44,14 @@ def scale(
     from iacli.config import load_config
     from iacli.errors import UsageError
     from iacli.io.atomic import atomic_open
+    from iacli.io.guard import refuse_overwrite
     from iacli.reports.scale_report import scale_document, scale_table, write_scale_markdown
     from iacli.scaling.uniform import InfeasibleError
     from iacli.trajectory import trajectory_frame
 
     cfg = load_config(config)
+    if out is not None:
+        refuse_overwrite("--out", out, (config, cfg.robot.urdf, trajectory))
     job = scale_input(cfg, config, trajectory)
     if out is not None and not out.is_dir():
         if out.exists():

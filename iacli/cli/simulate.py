@@ -47,11 +47,13 @@ def simulate(
     from iacli.app.samples import write_sample_set
     from iacli.config import load_config
     from iacli.errors import UsageError
+    from iacli.io.guard import refuse_overwrite
     from iacli.simulation import default_collisions
 
     if params not in {m.value for m in TrueParamsMode}:
         raise UsageError(f"--params: expected random, vertex or nominal, got {params!r}")
     cfg = load_config(config)
+    refuse_overwrite("--out", out, (config, cfg.robot.urdf))
     fmts = [f.strip() for f in formats.split(",") if f.strip()]
     t0 = 1.0
     truth: Any = params

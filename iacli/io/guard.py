@@ -1,0 +1,25 @@
+"""Outputs never overwrite inputs: one check for every command that writes files."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from iacli.errors import UsageError
+
+
+def refuse_overwrite(option: str, out: Path, inputs: Iterable[Path | None]) -> None:
+    """Raise :class:`~iacli.errors.UsageError` (exit 2) when writing ``out`` (a file, or a
+    directory the command writes into) would replace an input or write inside an input
+    directory (a rosbag2 bag is a directory): ``option`` names the option in the message."""
+    o = out.resolve()
+    for p in inputs:
+        if p is None:
+            continue
+        i = p.resolve()
+        if o == i:
+            raise UsageError(f"{option} {out}: is the input {p}: refusing to overwrite an "
+                             "input")
+        if i.is_dir() and i in o.parents:
+            raise UsageError(f"{option} {out}: is inside the input directory {p}: refusing "
+                             "to write into an input")

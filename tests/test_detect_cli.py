@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -296,3 +297,35 @@ def test_a_future_time_stamp_does_not_hide_the_collisions_after_it(tmp_path: Pat
     assert len(rep["events"]) == 2
     skipped = rep["samples"]["skipped"]
     assert sum(skipped.values()) == 1 and any("glitch" in k for k in skipped), skipped
+
+
+def test_times_in_nanoseconds_or_out_of_range(tmp_path: Path) -> None:
+    """A time column in ns: one line naming the log and the likely unit mistake (exit 2);
+    one row stamped 1.25e11 s (beyond 2^63 ns, crashed the MCAP report writer): that row
+    skipped and named, the report written."""
+    src = (ROOT / "samples" / "lwa4p" / "detect" / "lwa4p_free.csv").read_text().splitlines()
+    head = next(i for i, ln in enumerate(src) if ln.startswith("time"))
+
+    def with_times(f: Any) -> list[str]:
+        out = list(src)
+        for i in range(head + 1, len(out)):
+            c = out[i].split(",")
+            c[0] = f(i - head - 1, c[0])
+            out[i] = ",".join(c)
+        return out
+
+    ns = tmp_path / "ns.csv"
+    ns.write_text("\n".join(with_times(lambda k, v: str(round(float(v) * 1e9)))) + "\n")
+    res = runner.invoke(app, ["detect", str(ROOT / "configs" / "lwa4p_detect.yaml"), str(ns),
+                              "--quiet"])
+    assert res.exit_code == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert str(ns) in res.stderr and "in ns or us" in res.stderr
+    big = tmp_path / "big.csv"
+    big.write_text("\n".join(with_times(lambda k, v: "1.25e11" if k == 100 else v)) + "\n")
+    out = tmp_path / "rep"
+    res = runner.invoke(app, ["detect", str(ROOT / "configs" / "lwa4p_detect.yaml"), str(big),
+                              "--out", str(out), "--format", "json", "--quiet"])
+    assert res.exit_code == 0, (res.stdout, res.stderr)
+    skipped = json.loads(res.stdout)["samples"]["skipped"]
+    assert list(skipped.values()) == [1] and "time out of range" in next(iter(skipped))
+    assert (out / "report.mcap").stat().st_size > 0

@@ -1076,3 +1076,17 @@ def test_a_backward_clock_jump_is_not_a_glitch() -> None:
     t, rep = _hyg_blocks([[0.0, 0.1, 0.2, 0.3, 0.05, 0.06, 0.07]])
     np.testing.assert_array_equal(t, [0.0, 0.1, 0.2, 0.3])
     assert rep.skipped == {"non-monotonic stamp": 3}
+
+
+@pytest.mark.parametrize("fmt", ["mcap", "ros2-mcap"])
+def test_a_log_time_beyond_int64_is_skipped_not_an_overflow(tmp_path: Path, fmt: str) -> None:
+    """An MCAP log time is a uint64: one message stamped >= 2^63 ns (OverflowError, exit 3
+    before) is dropped and counted; the others are read."""
+    t0 = 20 * 10**9
+    msgs = [js(t0 + k * MS, JOINTS, np.full(6, k)) for k in range(50)]
+    msgs.append(js(t0 + 50 * MS, JOINTS, np.full(6, 50), log_ns=2**63 + 5))
+    path = tmp_path / ("big" + SUFFIX[fmt])
+    write_messages(path, fmt, msgs)
+    _, rep = read(path)
+    assert rep.samples == 50
+    assert rep.skipped == {"log time out of range (>= 2^63 ns)": 1}

@@ -36,11 +36,17 @@ def detect_log(det: Detector, log_path: Path, config_path: Path,
     be used), then create the ``sinks`` and run the detector to the end of the log, feeding
     them every processed block."""
     from iacli.detection.detector import log_spec
+    from iacli.errors import ConfigError
     from iacli.logs import open_log
 
     cfg = det.cfg
     reader = open_log(log_path, log_spec(cfg))
     blocks = tuple(sinks()) if sinks is not None else ()
-    result = det.run(reader, blocks, progress)
+    try:
+        result = det.run(reader, blocks, progress)
+    except ConfigError as exc:     # a config that does not fit this log: name the log
+        if str(exc).startswith(str(log_path)):
+            raise
+        raise ConfigError(f"{log_path}: {exc}") from None
     return LogDetection(result, {"config": config_path, "urdf": cfg.robot.urdf,
                                  "log": log_path})

@@ -33,12 +33,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.config import FilterSpec
-from iacli.errors import IacliError
+from iacli.errors import ConfigError, IacliError
 
 FloatArray = NDArray[np.float64]
 TAIL = 1e-12
 FFT_MARGIN = 1e-9
 MAX_TAPS = 1 << 16
+
+
+def check_cutoff(fc: float, fs: float) -> None:
+    """Raise :class:`~iacli.errors.ConfigError` (exit 2) unless the cutoff ``fc`` (Hz) is
+    below the Nyquist frequency of a log sampled at ``fs`` (Hz); an absurdly slow rate is
+    named as what it usually is, a time column in ns or us."""
+    if fc < 0.5 * fs:
+        return
+    hint = (f"; one sample every {1.0 / fs:.3g} s: is the log's time in ns or us? iacli "
+            "reads seconds" if fs < 0.01 else "")
+    raise ConfigError(f"detection.filter.cutoff_hz: {fc:g} Hz is not below the Nyquist "
+                      f"frequency of the log ({0.5 * fs:g} Hz{hint})")
 
 
 def impulse_response(spec: FilterSpec, fs: float) -> FloatArray:
@@ -52,9 +64,7 @@ def impulse_response(spec: FilterSpec, fs: float) -> FloatArray:
         return np.full(w, 1.0 / w)
     assert spec.cutoff_hz is not None
     fc = spec.cutoff_hz
-    if fc >= 0.5 * fs:
-        raise IacliError(f"detection.filter.cutoff_hz: {fc:g} Hz is not below the Nyquist "
-                         f"frequency of the log ({0.5 * fs:g} Hz)")
+    check_cutoff(fc, fs)
     n = int(min(MAX_TAPS, max(64, 60 * (fs / fc) * spec.order)))
     if spec.kind == "lowpass":
         # cascade of first-order sections: convolve their (stable, closed-form) responses

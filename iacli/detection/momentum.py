@@ -51,6 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.config import FilterSpec
+from iacli.detection.filters import check_cutoff
 from iacli.dynamics import momentum_kernel as mk
 from iacli.dynamics import terms
 from iacli.dynamics.exact import error_budget_k, pi_absmax
@@ -90,9 +91,7 @@ class RecursiveFilter:
         else:
             assert spec.cutoff_hz is not None
             fc = spec.cutoff_hz
-            if fc >= 0.5 * fs:
-                raise IacliError(f"detection.filter.cutoff_hz: {fc:g} Hz is not below the "
-                                 f"Nyquist frequency of the log ({0.5 * fs:g} Hz)")
+            check_cutoff(fc, fs)
             if spec.kind == "lowpass":
                 a = math.exp(-2.0 * math.pi * fc / fs)
                 self.sos = np.tile(np.array([1.0 - a, 0.0, 0.0, 1.0, -a, 0.0]),

@@ -85,18 +85,33 @@ class Source(Protocol):
         ...
 
 
-def message_runs(src: Source, conns: Sequence[Conn]
+MAX_LOG_NS = 2**63 - 1
+"""Largest log time (ns) a message may carry: stamps are int64 ns downstream (292 years)."""
+
+
+def message_runs(src: Source, conns: Sequence[Conn], report: LogReport | None = None
                  ) -> Iterator[tuple[Conn, list[int], list[bytes]]]:
     """``src.messages(conns)`` as runs of consecutive messages of one connection: (conn,
     log times ns, raw messages). A source may implement ``runs(conns)`` to yield long
     runs (whole MCAP chunks) that are decoded as blocks; the messages of the others are
     grouped by :func:`group_runs`. Read errors are raised between runs, as between
-    messages."""
+    messages. With ``report``, messages whose log time is beyond :data:`MAX_LOG_NS` (an
+    MCAP log time is a uint64) are dropped and counted."""
     runs = getattr(src, "runs", None)
-    if runs is not None:
-        yield from runs(conns)
-    else:
-        yield from group_runs(src.messages(conns))
+    it = runs(conns) if runs is not None else group_runs(src.messages(conns))
+    if report is None:
+        yield from it
+        return
+    for conn, times, raws in it:
+        # a uint64 >= 2^63 read as int64 (the compiled chunk scan) is negative
+        if times and (max(times) > MAX_LOG_NS or min(times) < 0):
+            keep = [k for k, t in enumerate(times) if 0 <= t <= MAX_LOG_NS]
+            bad = len(times) - len(keep)
+            report.skip("log time out of range (>= 2^63 ns)", bad)
+            if not keep:
+                continue
+            times, raws = [times[k] for k in keep], [raws[k] for k in keep]
+        yield conn, times, raws
 
 
 def group_runs(messages: Iterable[tuple[Conn, int, bytes]]
@@ -415,7 +430,7 @@ class BagReader:
             batch: codec.Batch | None = None
             fast_conn: Conn | None = None  # last connection whose messages take add_raw
             no = 0
-            it = message_runs(src, conns) if conns else iter(())
+            it = message_runs(src, conns, self.report) if conns else iter(())
             while True:
                 try:
                     conn, times, raws = next(it)
@@ -525,7 +540,7 @@ class BagReader:
                 for chunk in hyg.finish():
                     yield desired.fill(chunk) if desired is not None else chunk
 
-        it = message_runs(src, conns)
+        it = message_runs(src, conns, self.report)
         while True:
             try:
                 conn, times, raws = next(it)

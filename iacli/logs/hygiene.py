@@ -20,6 +20,9 @@ IntArray = NDArray[np.int64]
 #: Steps used for the reference (median) step of gap detection.
 WARMUP_STEPS = 1024
 MAX_GAPS = 1000
+MAX_TIME_S = 9.2e9
+"""Largest |t| (s) of a sample: times are int64 ns in bags and reports (2^63 ns = 9.22e9 s,
+the year 2262); a larger value is a unit mistake."""
 
 
 @dataclass
@@ -91,6 +94,8 @@ class Hygiene:
 
     def _clean(self, b: Block, next_t: float = np.nan) -> Block:
         b = self._drop(b, ~np.isfinite(b.t), "non-finite time")
+        b = self._drop(b, np.abs(b.t) > MAX_TIME_S, "time out of range (beyond 9.2e9 s = 2^63 "
+                       "ns: a time column in ns or us?)")
         b = self._drop(b, np.asarray(~np.isfinite(b.position).all(axis=1)),
                        "non-finite position")
         b = self._drop(b, np.asarray(~np.isfinite(b.effort).all(axis=1)), "non-finite effort")

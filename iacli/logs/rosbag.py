@@ -194,7 +194,7 @@ def _mcap_chunks(storage: Any, cmap: dict[int, Any]
             raise ReaderError(f"Truncated record at offset {bad_at}.")
         if status == BAD_LENGTH:
             raise ReaderError(f"Invalid message record length at offset {bad_at}.")
-        keep = (t >= lo) & (t <= hi)
+        keep = ((t >= lo) & (t <= hi)) | (t < 0)   # t < 0: >= 2^63 ns, counted downstream
         keep &= np.isin(cid, np.fromiter(cmap, np.int64, len(cmap)))
         idx = np.flatnonzero(keep)
         times: list[int] = t[idx].tolist()

@@ -328,3 +328,27 @@ def test_no_output_overwrites_or_enters_an_input(tmp_path: Path) -> None:
         assert len(res.stderr.strip().splitlines()) == 1 and "refusing" in res.stderr, args
         after = victim.read_bytes() if victim.is_file() else sorted(victim.iterdir())
         assert before == after, args
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["detect"], "Missing argument 'CONFIG'"),
+    (["detect", "--bogus", "a", "b"], "No such option: --bogus"),
+    (["scale", "--method", "bogus", "c.yaml"], "'bogus' is not one of"),
+    (["nosuchcommand"], "No such command"),
+])
+def test_usage_errors_are_one_line_exit_2(args: list[str], needle: str) -> None:
+    """The console entry point prints click's usage errors as one line (click's default is
+    three: usage, hint, error), exit 2 like any bad input."""
+    res = subprocess.run([sys.executable, "-m", "iacli", *args], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 2, res
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("iacli: error: ") and needle in lines[0]
+    assert "--help" in lines[0] and res.stdout == ""
+
+
+def test_help_and_version_exit_0() -> None:
+    for args in (["--help"], ["--version"], ["detect", "--help"]):
+        res = subprocess.run([sys.executable, "-m", "iacli", *args], capture_output=True,
+                             text=True, timeout=120)
+        assert res.returncode == 0 and res.stdout and not res.stderr, (args, res)

@@ -50,8 +50,21 @@ for _command in (check, bounds, scale, calibrate, detect, simulate):
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point. A usage error (missing argument, unknown option, bad
+    choice) is one line ``iacli: error: ...`` and exit 2, like every other bad input
+    (click's default is three lines); Ctrl-C exits 130 (never 1, which means "found")."""
+    try:
+        rc = app(standalone_mode=False)
+    except typer.Abort:
+        typer.echo("iacli: interrupted", err=True)
+        sys.exit(130)
+    except typer.TyperException as exc:        # click's usage errors (typer vendors click)
+        fmt = getattr(exc, "format_message", None)
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        typer.echo(f"iacli: error: {fmt() if fmt else exc}{hint}", err=True)
+        sys.exit(2)
+    sys.exit(rc if isinstance(rc, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -62,9 +62,12 @@ def test_collision_exit_1_with_reports(logs: dict[str, Path], tmp_path: Path) ->
     assert all(len(v["sha256"]) == 64 for v in rep["inputs"].values())
     # envelope.csv: one row per sample, outside flags where the event is
     lines = (out / "envelope.csv").read_text().splitlines()
-    header = lines[1].split(",")
+    header = lines[0].split(",")      # a plain CSV: pandas reads it as is
+    import pandas as pd
+
+    assert list(pd.read_csv(out / "envelope.csv").columns) == header
     assert header[:2] == ["sample", "t"] and "arm_3_joint/residual" in header
-    body = np.loadtxt(lines[2:], delimiter=",")
+    body = np.loadtxt(lines[1:], delimiter=",")
     assert body.shape == (1500, 2 + 5 * 6)
     flag = body[:, header.index("arm_3_joint/outside")]
     assert 0 < flag.sum() <= ev["samples_outside"]

@@ -26,14 +26,15 @@ FloatArray = NDArray[np.float64]
 
 class EnvelopeCsv:
     """``envelope.csv``: per sample ``t`` and per joint the filtered signal, filtered lower
-    and upper bounds, residual (eq. 25) and the flag ``outside`` (0/1)."""
+    and upper bounds, residual (eq. 25) and the flag ``outside`` (0/1); a header row, no
+    comment line (the unit and everything else about the run: report.json)."""
 
     def __init__(self, path: Path, joints: tuple[str, ...], unit: str) -> None:
         self.f = AtomicFile(path)
         cols = ["sample", "t"]
         for j in joints:
             cols += [f"{j}/signal", f"{j}/lower", f"{j}/upper", f"{j}/residual", f"{j}/outside"]
-        self.f.fh.write(f"# iacli {__version__} detect envelope, unit {unit}\n")
+        # a plain CSV (pandas.read_csv reads it as is); the unit is in report.json
         self.f.fh.write(",".join(cols) + "\n")
         self.n = len(joints)
 

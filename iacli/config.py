@@ -709,6 +709,10 @@ def parse_config(data: Any, path: Path) -> Config:
     )
 
 
+MAX_CONFIG_BYTES = 1 << 20
+"""Largest config file read (a config is a few kB; a 50 MB file took minutes to refuse)."""
+
+
 def load_config(path: str | Path) -> Config:
     """Read and validate a configuration YAML file.
 
@@ -716,11 +720,13 @@ def load_config(path: str | Path) -> Config:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8") if p.stat().st_size <= MAX_CONFIG_BYTES else ""
     except FileNotFoundError:
         raise ConfigError(f"{p}: config file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{p}: cannot read config ({exc})") from None
+    if not text and p.stat().st_size:
+        raise ConfigError(f"{p}: {p.stat().st_size} bytes: not a config (at most 1 MB)")
     data = load_yaml(text, p)     # duplicate keys, aliases, deep nesting: refused
     if data is None:
         raise ConfigError(f"{p}: the file is empty")

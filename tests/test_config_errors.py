@@ -501,6 +501,20 @@ def test_aliases_and_deep_nesting_refused(tmp_path: Path, text: str, expect: str
     check_config_error(path, re.compile(re.escape(f"{path}: {expect}") + r".*"))
 
 
+@pytest.mark.parametrize("text,expect", [
+    ("a: !!map [1]\n", "line 1: expected a mapping node"),
+    ("robot: 2019-13-01\n", "invalid YAML value (month must be in 1..12)"),
+    ("a: !!int zz\n", "invalid YAML value (invalid literal for int()"),
+    ("a: " + "x" * 1_100_000 + "\n", "1100004 bytes: not a config (at most 1 MB)"),
+])
+def test_values_no_tag_can_build_and_huge_files(tmp_path: Path, text: str, expect: str
+                                                ) -> None:
+    """Scalars their tag cannot construct and files far too big for a config: one line,
+    exit 2 (they were exit 3, or minutes of parsing)."""
+    path = write_text(tmp_path, text)
+    check_config_error(path, re.compile(re.escape(f"{path}: {expect}") + r".*"))
+
+
 def test_config_not_utf8(tmp_path: Path) -> None:
     path = write_text(tmp_path, b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe")
     check_config_error(path, re.compile(re.escape(f"{path}: cannot read config (") + r".+\)"))

@@ -12,11 +12,17 @@ def refuse_overwrite(option: str, out: Path, inputs: Iterable[Path | None]) -> N
     """Raise :class:`~iacli.errors.UsageError` (exit 2) when writing ``out`` (a file, or a
     directory the command writes into) would replace an input or write inside an input
     directory (a rosbag2 bag is a directory): ``option`` names the option in the message."""
-    o = out.resolve()
+    try:
+        o = out.resolve()
+    except (RuntimeError, OSError) as exc:     # a symlink loop
+        raise UsageError(f"{option} {out}: cannot resolve the path ({exc})") from None
     for p in inputs:
         if p is None:
             continue
-        i = p.resolve()
+        try:
+            i = p.resolve()
+        except (RuntimeError, OSError):
+            continue
         if o == i:
             raise UsageError(f"{option} {out}: is the input {p}: refusing to overwrite an "
                              "input")

@@ -47,6 +47,8 @@ class _StrictLoader(yaml.SafeLoader):
             self._depth -= 1
 
     def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        if not isinstance(node, yaml.MappingNode):     # e.g. !!map on a list: its own error
+            return super().construct_mapping(node, deep=deep)
         seen: dict[Any, Any] = {}
         for key_node, _ in node.value:
             key = self.construct_object(key_node, deep=True)
@@ -83,6 +85,9 @@ def load_yaml(text: str, path: Path) -> Any:
         raise ConfigError(f"{path}: {where}{_short(str(problem))}") from None
     except RecursionError:
         raise ConfigError(f"{path}: nested too deeply") from None
+    except (ValueError, KeyError, IndexError, TypeError, OverflowError) as exc:
+        # a scalar its tag cannot construct (2019-13-01, !!int zz, ...)
+        raise ConfigError(f"{path}: invalid YAML value ({_short(str(exc))})") from None
 
 
 def _short(text: str) -> str:

@@ -306,7 +306,7 @@ def test_no_output_overwrites_or_enters_an_input(tmp_path: Path) -> None:
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text((root / "configs" / "lwa4p_payload.yaml").read_text().replace(
         "../samples/", str(root / "samples") + "/"))
-    traj = tmp_path / "traj.csv"
+    traj = tmp_path / "trajectory.csv"
     shutil.copy(root / "samples" / "lwa4p" / "paper_quintic.csv", traj)
     log = tmp_path / "log.csv"
     shutil.copy(root / "samples" / "lwa4p" / "detect" / "lwa4p_free.csv", log)
@@ -320,7 +320,18 @@ def test_no_output_overwrites_or_enters_an_input(tmp_path: Path) -> None:
         (["detect", str(det_cfg), str(log), "--out", str(log)], log),
         (["detect", str(det_cfg), str(bag), "--out", str(bag / "report")], bag),
         (["simulate", str(cfg), "--out", str(cfg)], cfg),
+        # a file the command writes into --out is an input
+        (["scale", str(cfg), "-t", str(traj), "--out", str(tmp_path)], traj),
     ]
+    env_log = tmp_path / "sub" / "envelope.csv"
+    env_log.parent.mkdir()
+    shutil.copy(log, env_log)
+    cases.append((["detect", str(det_cfg), str(env_log), "--out", str(env_log.parent)],
+                  env_log))
+    # several logs, --out their parent: each report would go inside a bag directory
+    bag2 = tmp_path / "bag2"
+    bag2.mkdir()
+    cases.append((["detect", str(det_cfg), str(bag), str(bag2), "--out", str(tmp_path)], bag))
     for args, victim in cases:
         before = victim.read_bytes() if victim.is_file() else sorted(victim.iterdir())
         res = runner.invoke(app, args)

@@ -1070,12 +1070,33 @@ def test_an_isolated_future_stamp_drops_itself_not_the_rest(blocks: list[list[fl
     assert sum(rep.skipped.values()) == 1, rep.skipped
 
 
+@pytest.mark.parametrize("blocks,expect,skipped", [
+    # two stray stamps in a row
+    ([[0.0, 0.1, 0.2, 1e6, 1e6 + 0.1, 0.3, 0.4, 0.5]], [0.0, 0.1, 0.2, 0.3, 0.4, 0.5], 2),
+    # a stray stamp, then a repeat of the previous stamp (a duplicate)
+    ([[0.0, 0.1, 0.2, 1e6, 0.2, 0.3, 0.4]], [0.0, 0.1, 0.2, 0.3, 0.4], 2),
+    # a stray stamp as a block's last finite sample, then a NaN time at the boundary
+    ([[0.0, 0.1, 0.2, 1e6], [np.nan, 0.3, 0.4]], [0.0, 0.1, 0.2, 0.3, 0.4], 2),
+    # a run of stray stamps split over blocks
+    ([[0.0, 0.1, 1e6], [1e6 + 1, 1e6 + 2], [0.2, 0.3]], [0.0, 0.1, 0.2, 0.3], 3),
+])
+def test_runs_of_stray_stamps_drop_themselves(blocks: list[list[float]], expect: list[float],
+                                              skipped: int) -> None:
+    t, rep = _hyg_blocks(blocks)
+    np.testing.assert_array_equal(t, expect)
+    assert sum(rep.skipped.values()) == skipped, rep.skipped
+
+
 def test_a_backward_clock_jump_is_not_a_glitch() -> None:
-    """After a real backward jump (a clock reset), later samples stay non-monotonic (the
-    previous sample is not dropped: it was not above the next one's successor)."""
-    t, rep = _hyg_blocks([[0.0, 0.1, 0.2, 0.3, 0.05, 0.06, 0.07]])
-    np.testing.assert_array_equal(t, [0.0, 0.1, 0.2, 0.3])
-    assert rep.skipped == {"non-monotonic stamp": 3}
+    """After a real backward jump (a clock reset long after the start), later samples stay
+    non-monotonic until the clock passes the last one kept, and a warning says that data
+    was not evaluated."""
+    before = [0.1 * k for k in range(21)]                  # 0 .. 2 s
+    after = [0.05 + 0.1 * k for k in range(25)]            # reset to 0.05 s .. 2.45 s
+    t, rep = _hyg_blocks([before + after])
+    assert t[:21].tolist() == before and np.all(t[21:] > 2.0)
+    assert rep.skipped == {"non-monotonic stamp": 20}
+    assert any("non-monotonic" in w for w in rep.warnings)
 
 
 @pytest.mark.parametrize("fmt", ["mcap", "ros2-mcap"])
@@ -1090,3 +1111,25 @@ def test_a_log_time_beyond_int64_is_skipped_not_an_overflow(tmp_path: Path, fmt:
     _, rep = read(path)
     assert rep.samples == 50
     assert rep.skipped == {"log time out of range (>= 2^63 ns)": 1}
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "mcap"])
+def test_a_stray_controller_stamp_does_not_end_the_desired_values(tmp_path: Path, fmt: str
+                                                                  ) -> None:
+    """One controller-state header stamp 1e6 s ahead (receive times in order): that message
+    alone is skipped; the desired values go on after it (they ended there before, and the
+    per-sample form then skipped every later sample)."""
+    t0 = 7 * 10**9
+    msgs = [js(t0 + k * MS, JOINTS, np.zeros(6)) for k in range(200)]
+    stamps = [t0 + 2 * k * MS for k in range(100)]
+    ctrl = [ControllerMessage(10**15 if k == 30 else s, s + 300_000, JOINTS,
+                              (np.full(6, k * 1.0), np.zeros(6), np.zeros(6)),
+                              (np.zeros(6), np.zeros(6), np.zeros(6)))
+            for k, s in enumerate(stamps)]
+    path = tmp_path / ("ctrl" + SUFFIX[fmt])
+    write_messages(path, fmt, msgs, ctrl)
+    got, rep = read(path)
+    assert rep.skipped == {"desired: time-stamp glitch (stamped after a later sample)": 1}
+    rel = got["t"] - 7.0
+    late = (rel > 0.1) & (rel < 0.195)    # after the stray message (60 ms), before the end
+    assert np.isfinite(got["desired_position"][late]).all()

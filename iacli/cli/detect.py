@@ -37,6 +37,25 @@ class _Progress:
             sys.stderr.flush()
 
 
+def _report_dirs(logs: list[Path], out: Path | None) -> list[Path | None]:
+    """The report directory of each log: ``out`` itself for one log, else ``out/<log
+    name>`` (``.2``, ``.3``, ... for repeated names); ``None`` without ``out``."""
+    if out is None:
+        return [None for _ in logs]
+    if len(logs) == 1:
+        return [out]
+    used: set[str] = set()
+    subs: list[Path | None] = []
+    for p in logs:
+        name, k = p.name, 1
+        while name in used:
+            k += 1
+            name = f"{p.name}.{k}"
+        used.add(name)
+        subs.append(out / name)
+    return subs
+
+
 def _detect_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None,
                        progress: _Progress) -> dict[str, Any]:
     """Run the detector on one log (:func:`iacli.app.detect.detect_log`) and, with ``out``,
@@ -108,28 +127,22 @@ def detect(
 
     cfg = load_config(config)
     if out is not None:
-        refuse_overwrite("--out", out, (config, cfg.robot.urdf, *logs))
+        refuse_overwrite("--out", out, (config, cfg.robot.urdf, *logs), ("summary.json",))
     if out is not None and out.exists() and not out.is_dir():
         raise UsageError(f"{out}: --out must be a directory")
     for p in logs:
         if not p.exists():
             raise LogError(f"{p}: log not found")
+    subs = _report_dirs(logs, out)
+    names = ("envelope.csv", "report.json", "report.md", "report.mcap",
+             *(f"{j}.png" for j in cfg.joints))
+    for sub in subs:                       # before anything is written
+        if sub is not None:
+            refuse_overwrite("--out", sub, (config, cfg.robot.urdf, *logs), names)
     det = Detector(build_model(cfg), method.value, jobs)
     reports: list[dict[str, Any]] = []
     dirs: list[str] = []
-    used: set[str] = set()
-    for p in logs:
-        sub = None
-        if out is not None:
-            if len(logs) == 1:
-                sub = out
-            else:
-                name, k = p.name, 1
-                while name in used:
-                    k += 1
-                    name = f"{p.name}.{k}"
-                used.add(name)
-                sub = out / name
+    for p, sub in zip(logs, subs, strict=True):
         dirs.append(str(sub.relative_to(out)) if sub is not None and out is not None else "")
         prog = _Progress(p.name, not quiet)
         try:

@@ -51,7 +51,8 @@ def scale(
 
     cfg = load_config(config)
     if out is not None:
-        refuse_overwrite("--out", out, (config, cfg.robot.urdf, trajectory))
+        refuse_overwrite("--out", out, (config, cfg.robot.urdf, trajectory),
+                         ("report.json", "report.md", "trajectory.csv", "torques.png"))
     job = scale_input(cfg, config, trajectory)
     if out is not None and not out.is_dir():
         if out.exists():

@@ -20,6 +20,8 @@ IntArray = NDArray[np.int64]
 #: Steps used for the reference (median) step of gap detection.
 WARMUP_STEPS = 1024
 MAX_GAPS = 1000
+GLITCH_WINDOW = 8
+"""Samples looked ahead for time-stamp glitches (a run of up to this many stray stamps)."""
 MAX_TIME_S = 9.2e9
 """Largest |t| (s) of a sample: times are int64 ns in bags and reports (2^63 ns = 9.22e9 s,
 the year 2262); a larger value is a unit mistake."""
@@ -36,6 +38,21 @@ class Block:
     effort: FloatArray
     where: IntArray
     desired: dict[str, FloatArray] | None = None
+
+
+def glitch_mask(t: FloatArray, last: float, ahead: FloatArray) -> NDArray[np.bool_]:
+    """(T,) the samples of ``t`` (finite stamps, s) that are forward glitches: stamped after
+    one of the next :data:`GLITCH_WINDOW` stamps (``ahead``: the stamps after ``t``) while
+    that one follows the last in-order stamp before them (``last`` before ``t``)."""
+    n = len(t)
+    w = GLITCH_WINDOW
+    ext = np.concatenate([t, ahead[:w], np.full(w, np.inf)])
+    nxt_min = np.lib.stride_tricks.sliding_window_view(ext[1:], w)[:n].min(axis=1)
+    cand = t > nxt_min
+    if not cand.any():
+        return np.asarray(cand, dtype=bool)
+    ok = np.maximum.accumulate(np.concatenate([[last], np.where(cand, -np.inf, t)]))[:-1]
+    return np.asarray(cand & (nxt_min >= ok))
 
 
 class Hygiene:
@@ -78,21 +95,19 @@ class Hygiene:
         return Block(b.t[keep], b.position[keep], b.velocity[keep], b.effort[keep],
                      b.where[keep], des)
 
-    def _glitches(self, b: Block, next_t: float) -> Block:
-        """Drop isolated forward time-stamp glitches: a sample stamped later than the next
-        one while the next one follows the previous (``t[k-1] < t[k+1] < t[k]``): dropping
-        it, not everything after it, restores the order (a clock reset stays a backward
-        jump: later samples are then dropped as non-monotonic). ``next_t``: the stamp of
-        the sample after ``b`` (``nan``: the stream ends)."""
-        if len(b.t) == 0:
-            return b
-        nxt = np.concatenate([b.t[1:], [next_t]])
-        prv = np.concatenate([[self._last], b.t[:-1]])
-        with np.errstate(invalid="ignore"):
-            glitch = (b.t > nxt) & (nxt > prv)
-        return self._drop(b, glitch, "time-stamp glitch (isolated, later than the next)")
+    def _glitches(self, b: Block, ahead: FloatArray) -> Block:
+        """Drop forward time-stamp glitches: a sample stamped later than one of the next
+        :data:`GLITCH_WINDOW` samples while that one follows the last in-order stamp before
+        it (a stray future stamp, or a short run of them, also followed by a repeat of the
+        previous stamp): dropping them, not everything after them, restores the order. A
+        longer backward jump (a clock reset) is not a glitch: the later samples are then
+        dropped as non-monotonic. ``ahead``: the (finite) stamps after ``b``, at most
+        :data:`GLITCH_WINDOW` of them (none at the end of the stream)."""
+        return self._drop(b, glitch_mask(b.t, self._last, ahead),
+                          "time-stamp glitch (stamped after a later sample)")
 
-    def _clean(self, b: Block, next_t: float = np.nan) -> Block:
+    def _finite(self, b: Block) -> Block:
+        """Drop samples with a non-finite (or absurd) time, position or effort."""
         b = self._drop(b, ~np.isfinite(b.t), "non-finite time")
         b = self._drop(b, np.abs(b.t) > MAX_TIME_S, "time out of range (beyond 9.2e9 s = 2^63 "
                        "ns: a time column in ns or us?)")
@@ -103,9 +118,13 @@ class Hygiene:
         if inf.any():
             self._inf_velocity += int(inf.any(axis=1).sum())
             b.velocity[inf] = np.nan
+        return b
+
+    def _order(self, b: Block, ahead: FloatArray) -> Block:
+        """Glitches, duplicate and non-monotonic stamps of finite samples ``b``."""
         if len(b.t) == 0:
             return b
-        b = self._glitches(b, next_t)
+        b = self._glitches(b, ahead)
         prev = np.maximum.accumulate(np.concatenate(([self._last], b.t)))[:-1]
         b = self._drop(b, b.t == prev, "duplicate stamp")
         prev = np.maximum.accumulate(np.concatenate(([self._last], b.t)))[:-1]
@@ -156,15 +175,15 @@ class Hygiene:
     # -- output ---------------------------------------------------------------------------
 
     def push(self, block: Block) -> Iterator[LogChunk]:
-        """Clean ``block`` and yield every full chunk now available. The last sample is
-        held back until the next block (its glitch test needs the next stamp)."""
+        """Clean ``block`` and yield every full chunk now available. The last
+        :data:`GLITCH_WINDOW` finite samples are held back until the next block (the
+        glitch test looks that far ahead)."""
+        block = self._finite(block)
         if self._held is not None:
             block = _concat(self._held, block)
-        if len(block.t) == 0:
-            return
-        self._held = _slice(block, slice(len(block.t) - 1, None))
-        yield from self._accept(self._clean(_slice(block, slice(0, len(block.t) - 1)),
-                                            float(block.t[-1])))
+        k = max(0, len(block.t) - GLITCH_WINDOW)
+        self._held = _slice(block, slice(k, None))
+        yield from self._accept(self._order(_slice(block, slice(0, k)), self._held.t))
 
     def _accept(self, b: Block) -> Iterator[LogChunk]:
         if len(b.t) == 0:
@@ -179,7 +198,12 @@ class Hygiene:
         """Yield what is left; finalise the report's gaps and warnings."""
         if self._held is not None:
             held, self._held = self._held, None
-            yield from self._accept(self._clean(held))
+            yield from self._accept(self._order(held, np.zeros(0)))
+        bad = self.report.skipped.get("non-monotonic stamp", 0)
+        if bad > 0.01 * (self._count + self._pending_n + bad):
+            self.report.warnings.append(
+                f"{bad} samples skipped as non-monotonic (stamped before an earlier sample: "
+                "a clock reset or a burst of stray stamps?): their data was not evaluated")
         self._gaps(np.empty(0), self._count + self._pending_n, final=True)
         while self._pending_n:
             yield self._emit(min(self.size, self._pending_n))

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from iacli.errors import LogError
 from iacli.logs.base import FIELDS, FloatArray, LogChunk, LogReport, LogSpec
 from iacli.logs.codec import Run
-from iacli.logs.hygiene import WARMUP_STEPS, Block
+from iacli.logs.hygiene import WARMUP_STEPS, Block, glitch_mask
 
 log = logging.getLogger(__name__)
 
@@ -277,9 +277,13 @@ class DesiredStream:
             else run.log_ns
         t = seconds(t_ns)
         keep = np.isfinite(t)
-        prev = np.maximum.accumulate(np.concatenate(([self._last], t)))[:-1]
-        for bad, reason in ((t == prev, "desired: duplicate stamp"),
-                            (t < prev, "desired: non-monotonic stamp")):
+        glitch = glitch_mask(t, self._last, np.zeros(0))    # a stray stamp drops itself
+        tt = np.where(glitch, -np.inf, t)
+        prev = np.maximum.accumulate(np.concatenate(([self._last], tt)))[:-1]
+        for bad, reason in ((glitch, "desired: time-stamp glitch (stamped after a later "
+                                     "sample)"),
+                            (~glitch & (t == prev), "desired: duplicate stamp"),
+                            (~glitch & (t < prev), "desired: non-monotonic stamp")):
             if bad.any():
                 k = int(np.flatnonzero(bad)[0])
                 self.report.skip(reason, int(bad.sum()), (float(t[k]), int(run.msg_no[k])))

@@ -3,8 +3,8 @@
     python bench/bench_momentum.py [--duration 20] [--seeds 2] [--out figures.json]
 
 A Panda-like set-up (what ../shared/reference/real-robots.md measured on a real Franka
-Panda): the Panda arm of example-robot-data (its two finger joints made fixed: iacli does
-not take mimic joints yet), joint torque sensors at 1 kHz with 0.1 N·m noise, measured
+Panda): the Panda arm of example-robot-data as shipped (the finger joints locked; the second
+mimics the first), joint torque sensors at 1 kHz with 0.1 N·m noise, measured
 velocity with noise up to 0.02 rad/s (a real Panda's p99), a box of +-10 % masses, +-1 cm
 COMs and +-20 % inertias on links 1-7, friction in intervals. iacli's simulator draws the
 true robot in the box (random and vertex parameters) and logs a free motion.
@@ -31,7 +31,6 @@ import math
 import sys
 import tempfile
 import time
-import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
@@ -53,24 +52,14 @@ DT = 0.001
 
 
 def panda_arm_urdf(tmp: Path) -> Path | None:
-    """The Panda URDF of example-robot-data with its finger joints fixed, or None."""
+    """The Panda URDF of example-robot-data as shipped (its finger joints are locked: the
+    second one mimics the first), or None. ``tmp`` is unused (kept for callers)."""
     try:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError:
         return None
     src = Path(str(dist.locate_file(PANDA_REL)))
-    if not src.is_file():
-        return None
-    tree = ET.parse(src)
-    for j in tree.getroot().iter("joint"):
-        if "finger" in j.get("name", ""):
-            j.set("type", "fixed")
-            for tag in ("mimic", "limit", "axis", "dynamics", "safety_controller"):
-                for e in j.findall(tag):
-                    j.remove(e)
-    out = tmp / "panda_arm.urdf"
-    tree.write(out)
-    return out
+    return src if src.is_file() else None
 
 
 def config(tmp: Path, urdf: Path, form: str, accel: str = "auto",

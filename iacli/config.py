@@ -20,9 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from iacli.dynamics.interval import exact_down, exact_up
-from iacli.dynamics.urdf import UrdfInfo, read_urdf
+from iacli.dynamics.urdf import UrdfInfo, lock_mimics, read_urdf
 from iacli.errors import ConfigError, ModelError
-from iacli.io.yamlsafe import load_yaml
+from iacli.io.yamlsafe import read_yaml_file
 
 _FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)$")
 """Numbers in exponent form without a dot, which YAML 1.1 loads as strings."""
@@ -566,11 +566,9 @@ def _trajectory(ctx: _Ctx, obj: Any, n: int) -> TrajectorySpec | None:
     return TrajectorySpec(str(kind), wps, durs, samples, dt)
 
 
-def parse_config(data: Any, path: Path) -> Config:
-    """Validate an already-loaded YAML document (``path`` locates the file)."""
-    ctx = _Ctx(path)
-    top = ctx.mapping(data, "", TOP_KEYS)
-    robot = ctx.mapping(top.get("robot"), "robot", ("urdf", "joints", "locked", "gravity"))
+def _robot(ctx: _Ctx, obj: Any, path: Path) -> tuple[RobotConfig, UrdfInfo]:
+    """The ``robot:`` section and the URDF it names (``path``: the config file)."""
+    robot = ctx.mapping(obj, "robot", ("urdf", "joints", "locked", "gravity"))
     if "urdf" not in robot:
         raise ctx.fail("robot.urdf", "missing (path to the URDF, relative to this file)")
     if not isinstance(robot["urdf"], str):
@@ -598,7 +596,7 @@ def parse_config(data: Any, path: Path) -> Config:
             raise ctx.fail("robot.joints", "a joint is listed twice")
         joints = tuple(str(j) for j in jl)
     else:
-        joints = tuple(movable)
+        joints = tuple(info.independent_joints)      # mimic joints follow their leader
     if not joints:
         raise ctx.fail("robot.joints", f"{info.path.name} has no movable joint")
     locked_map = ctx.mapping(robot.get("locked"), "robot.locked")
@@ -615,11 +613,24 @@ def parse_config(data: Any, path: Path) -> Config:
                            "not movable: nothing to lock")
         if j in joints:
             raise ctx.fail(f"robot.locked.{j}", "joint is actuated (listed in robot.joints)")
+    try:
+        locked = lock_mimics(info, joints, locked, set(locked_map))
+    except ModelError as exc:
+        raise ctx.fail("robot", str(exc)) from None
     g = robot.get("gravity", [0.0, 0.0, -9.81])
     if not isinstance(g, list) or len(g) != 3:
         raise ctx.fail("robot.gravity", "expected [gx, gy, gz] in m/s^2")
     gravity = (ctx.number(g[0], "robot.gravity"), ctx.number(g[1], "robot.gravity"),
                ctx.number(g[2], "robot.gravity"))
+    return RobotConfig(urdf_path, joints, tuple(locked), gravity), info
+
+
+def parse_config(data: Any, path: Path) -> Config:
+    """Validate an already-loaded YAML document (``path`` locates the file)."""
+    ctx = _Ctx(path)
+    top = ctx.mapping(data, "", TOP_KEYS)
+    robot_cfg, info = _robot(ctx, top.get("robot"), path)
+    joints = robot_cfg.joints
 
     def jmap(obj: Any, key: str, default: tuple[Interval, ...] | None,
              **kw: bool) -> tuple[Interval, ...] | None:
@@ -698,7 +709,7 @@ def parse_config(data: Any, path: Path) -> Config:
     detection = _detection(ctx, top.get("detection"), tpa)
     return Config(
         path=path,
-        robot=RobotConfig(urdf_path, joints, tuple(locked), gravity),
+        robot=robot_cfg,
         limits=Limits(torque_lim, current_lim, vel_lim, acc_lim),
         terms=terms,
         links=tuple(links),
@@ -709,8 +720,6 @@ def parse_config(data: Any, path: Path) -> Config:
     )
 
 
-MAX_CONFIG_BYTES = 1 << 20
-"""Largest config file read (a config is a few kB; a 50 MB file took minutes to refuse)."""
 
 
 def load_config(path: str | Path) -> Config:
@@ -719,15 +728,5 @@ def load_config(path: str | Path) -> Config:
     Raises :class:`~iacli.errors.ConfigError` (one line: file, key path, reason).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8") if p.stat().st_size <= MAX_CONFIG_BYTES else ""
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: config file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read config ({exc})") from None
-    if not text and p.stat().st_size:
-        raise ConfigError(f"{p}: {p.stat().st_size} bytes: not a config (at most 1 MB)")
-    data = load_yaml(text, p)     # duplicate keys, aliases, deep nesting: refused
-    if data is None:
-        raise ConfigError(f"{p}: the file is empty")
+    data = read_yaml_file(p, "config")    # duplicate keys, aliases, deep nesting: refused
     return parse_config(data, p)

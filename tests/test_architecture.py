@@ -24,7 +24,7 @@ ALLOWED: dict[str, int] = {
     # modules
     # grown by the momentum form (issue 11) in the session that added this test, raised
     # here explicitly rather than silently; split them next (TODO(issue 16)):
-    "iacli/config.py": 738,                  # velocity_error, detection.form/effort_timing
+    "iacli/config.py": 732,                  # velocity_error, detection.form/effort_timing
     "iacli/dynamics/exact.py": 984,          # being edited on main
     "iacli/logs/rosbag.py": 740,             # ROS 1 scan + rosbag2 + sqlite salvage
     "iacli/simulation.py": 1124,             # being edited on main; to simulation/
@@ -35,7 +35,7 @@ ALLOWED: dict[str, int] = {
     "iacli/calibration/regression.py::build_regression": 91,
     "iacli/cli/calibrate.py::calibrate": 127,   # option declarations are half of it
     "iacli/cli/detect.py::detect": 90,
-    "iacli/config.py::parse_config": 141,           # velocity_error (issue 11)
+    "iacli/config.py::parse_config": 93,           # velocity_error (issue 11)
     "iacli/detection/detector.py::Detector._prepare": 82,      # need_qdd (issue 11)
     "iacli/detection/momentum.py::MomentumEnvelope.push_rows": 115,   # issue 11
     "iacli/config_write.py::dump_config": 124,      # detection.form (issue 11)
@@ -44,7 +44,7 @@ ALLOWED: dict[str, int] = {
     "iacli/dynamics/exact.py::exact_bounds": 91,
     "iacli/dynamics/exact.py::_interval_qdd": 116,
     "iacli/dynamics/ianea.py::ianea_bounds": 112,
-    "iacli/dynamics/urdf.py::read_urdf": 107,
+    "iacli/dynamics/urdf.py::read_urdf": 92,
     "iacli/simulation.py::simulate": 153,
     "iacli/simulation.py::_control_loop": 86,
     "iacli/simulation.py::_self_checks": 96,

@@ -560,12 +560,52 @@ def test_urdf_planar_joint(tmp_path: Path) -> None:
                        "fixed joints)")
 
 
-def test_urdf_mimic_joint(tmp_path: Path) -> None:
+def _mimic_config(tmp_path: Path, mimic: str, robot: dict[str, Any]) -> Path:
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(_sample_urdf('<joint name="arm_6_joint" type="revolute">',
+                                 '<joint name="arm_6_joint" type="revolute">\n    ' + mimic))
+    data = base_config()
+    data["robot"] = {"urdf": "robot.urdf", **robot}
+    data.pop("friction")
+    data["motors"] = {"torque_per_amp": {"all": 6.864}, "rotor_inertia": {"all": 0.691}}
+    data["limits"] = {"current": {"all": [-8, 8]}}
+    data.pop("uncertainty")
+    return write_yaml(tmp_path, data)
+
+
+def test_urdf_mimic_joint_follows_its_leader(tmp_path: Path) -> None:
+    """A mimic joint is left out of the default joints and locked where its leader's lock
+    puts it (multiplier x leader + offset)."""
+    cfg = load_config(_mimic_config(
+        tmp_path, '<mimic joint="arm_5_joint" multiplier="-2" offset="0.1"/>',
+        {"joints": list(JOINTS[:4]), "locked": {"arm_5_joint": 0.3}}))
+    assert dict(cfg.robot.locked) == pytest.approx({"arm_5_joint": 0.3, "arm_6_joint": -0.5})
+
+
+@pytest.mark.parametrize("robot,expect", [
+    ({"joints": list(JOINTS)}, "robot: joint 'arm_6_joint' mimics 'arm_5_joint': a mimic "
+     "joint follows its leader and cannot be actuated (actuate 'arm_5_joint', leave "
+     "'arm_6_joint' out)"),
+    # the default joints leave the mimic joint out but keep its leader: say so
+    ({}, "robot: joint 'arm_6_joint' mimics the actuated joint 'arm_5_joint': one actuator "
+     "driving two joints is not supported; lock 'arm_5_joint' too"),
+    ({"joints": list(JOINTS[:5])}, "robot: joint 'arm_6_joint' mimics the actuated joint "
+     "'arm_5_joint': one actuator driving two joints is not supported; lock 'arm_5_joint' "
+     "too"),
+    ({"joints": list(JOINTS[:4]), "locked": {"arm_6_joint": 0.2}}, "robot: joint "
+     "'arm_6_joint' follows 'arm_5_joint' (mimic): lock 'arm_5_joint' instead"),
+])
+def test_urdf_mimic_joint_misuse(tmp_path: Path, robot: dict[str, Any], expect: str) -> None:
+    cfg = _mimic_config(tmp_path, '<mimic joint="arm_5_joint"/>', robot)
+    check_config_error(cfg, f"{cfg}: {expect}")
+
+
+def test_urdf_mimic_of_a_fixed_joint(tmp_path: Path) -> None:
     cfg, urdf = _config_with_urdf(tmp_path, _sample_urdf(
         '<joint name="arm_6_joint" type="revolute">',
-        '<joint name="arm_6_joint" type="revolute">\n    <mimic joint="arm_5_joint"/>'))
-    check_config_error(cfg, f"{cfg}: robot.urdf: {urdf}: joint 'arm_6_joint' is a mimic joint: "
-                       "not supported by iacli")
+        '<joint name="arm_6_joint" type="revolute">\n    <mimic joint="nope"/>'))
+    check_config_error(cfg, f"{cfg}: robot.urdf: {urdf}: joint 'arm_6_joint' mimics 'nope', "
+                       "which is not a movable joint of its own")
 
 
 def test_urdf_link_with_two_parents(tmp_path: Path) -> None:

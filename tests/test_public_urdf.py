@@ -230,3 +230,40 @@ def test_containment_against_pinocchio(cfg_path: Path, traj_path: Path) -> None:
     width = env.upper - env.lower
     hull = taus.max(axis=1) - taus.min(axis=1)
     assert np.all(hull >= 0.5 * width), float(np.min(hull / width))
+
+
+PANDA_REL = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
+
+
+def test_panda_as_shipped_with_its_mimic_finger(tmp_path: Path) -> None:
+    """The Panda URDF of example-robot-data, unedited (its second finger joint mimics the
+    first): with the 7 arm joints actuated and the fingers locked (the mimic one where the
+    relation puts it), the envelope contains pinocchio's torque of the full, unreduced model
+    (the URDF's nominal robot, inside the box) at the same finger positions."""
+    dist = importlib.metadata.distribution("example-robot-data")
+    urdf = Path(str(dist.locate_file(PANDA_REL)))
+    if not urdf.is_file():
+        pytest.skip(f"example-robot-data has no {PANDA_REL}")
+    arm = [f"panda_joint{i}" for i in range(1, 8)]
+    data = {"robot": {"urdf": str(urdf), "joints": arm,
+                      "locked": {"panda_finger_joint1": 0.02}},
+            "uncertainty": {"links": {"panda_link7": {"mass": {"scale": [0.8, 1.3]}}}}}
+    cfg_p = tmp_path / "panda.yaml"
+    cfg_p.write_text(yaml.safe_dump(data, sort_keys=False))
+    cfg = load_config(cfg_p)
+    assert dict(cfg.robot.locked) == {"panda_finger_joint1": 0.02,
+                                      "panda_finger_joint2": 0.02}
+    model = build_model(cfg)
+    rng = np.random.default_rng(3)
+    q, qd, qdd = (rng.uniform(-1, 1, (20, 7)) for _ in range(3))
+    env = torque_envelope(model, q, qd, qdd)
+    full = pin.buildModelFromUrdf(str(urdf))      # fingers as independent joints
+    fd = full.createData()
+    for k in range(20):
+        qq = np.concatenate([q[k], [0.02, 0.02]])
+        tau = pin.rnea(full, fd, qq, np.concatenate([qd[k], [0, 0]]),
+                       np.concatenate([qdd[k], [0, 0]]))[:7]
+        tau = tau + 0.003 * qd[k]       # the URDF's <dynamics damping="0.003">: viscous
+        slack = 1e-9 * (1 + np.abs(tau))
+        assert np.all(env.lower[k] - slack <= tau) and np.all(tau <= env.upper[k] + slack)
+    assert np.all(env.upper - env.lower > 0)

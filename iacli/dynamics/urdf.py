@@ -3,8 +3,10 @@
 pinocchio builds the kinematic and dynamic model; this module reads the same XML for
 what pinocchio does not give back in a convenient form (each link's own inertial before
 fixed joints are merged, joint limits and ``<dynamics>``), and validates what iacli
-cannot handle, with clear messages: floating and planar joints, mimic joints, links with
-two parents (loops), several roots. Meshes are never opened.
+cannot handle, with clear messages: floating and planar joints, links with two parents
+(loops), several roots. A mimic joint (``<mimic joint= multiplier= offset=>``, e.g. a
+gripper's second finger) follows its leader: it is locked where the leader's lock puts it
+(:func:`lock_mimics`). Meshes are never opened.
 """
 
 from __future__ import annotations
@@ -50,6 +52,8 @@ class UrdfJoint:
     velocity: float | None
     damping: float
     friction: float
+    mimic: tuple[str, float, float] | None = None
+    """``(leader joint, multiplier, offset)``: ``q = multiplier * q_leader + offset``."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,11 @@ class UrdfInfo:
     @property
     def movable_joints(self) -> list[str]:
         return [j.name for j in self.joints.values() if j.type in MOVABLE]
+
+    @property
+    def independent_joints(self) -> list[str]:
+        """The movable joints that are not mimic joints (the default actuated set)."""
+        return [j for j in self.movable_joints if self.joints[j].mimic is None]
 
 
 def rpy_matrix(r: float, p: float, y: float) -> FloatArray:
@@ -156,8 +165,7 @@ def read_urdf(path: str | Path) -> UrdfInfo:
             )
         if jtype not in SUPPORTED:
             raise ModelError(f"{p}: joint {name!r} has unsupported type {jtype!r}")
-        if el.find("mimic") is not None:
-            raise ModelError(f"{p}: joint {name!r} is a mimic joint: not supported by iacli")
+        mimic = _mimic(el, name, p)
         par = el.find("parent")
         chi = el.find("child")
         parent = par.get("link") if par is not None else None
@@ -184,7 +192,22 @@ def read_urdf(path: str | Path) -> UrdfInfo:
             velocity=_attr_float(lim, "velocity", where, p),
             damping=_attr_float(dyn, "damping", where, p) or 0.0,
             friction=_attr_float(dyn, "friction", where, p) or 0.0,
+            mimic=mimic,
         )
+    roots = _check_tree(links, joints, parent_of, p)
+    return UrdfInfo(path=p, name=root_el.get("name", ""), root=roots[0], links=links,
+                    joints=joints)
+
+
+def _check_tree(links: dict[str, UrdfInertial | None], joints: dict[str, UrdfJoint],
+                parent_of: dict[str, str], p: Path) -> list[str]:
+    """Mimic leaders exist and are movable; one root; every link reachable from it (a cycle
+    would leave some unreachable). Returns the root links (one)."""
+    for j in joints.values():
+        lead = joints.get(j.mimic[0]) if j.mimic is not None else None
+        if j.mimic is not None and (lead is None or lead.type not in MOVABLE or lead.mimic):
+            raise ModelError(f"{p}: joint {j.name!r} mimics {j.mimic[0]!r}, which is not a "
+                             "movable joint of its own")
     roots = [lk for lk in links if lk not in parent_of]
     if len(roots) != 1:
         raise ModelError(
@@ -201,5 +224,44 @@ def read_urdf(path: str | Path) -> UrdfInfo:
         stack.extend(children.get(lk, []))
     if len(seen) != len(links):
         raise ModelError(f"{p}: the link tree is not connected (kinematic loop?)")
-    return UrdfInfo(path=p, name=root_el.get("name", ""), root=roots[0], links=links,
-                    joints=joints)
+    return roots
+
+
+def _mimic(el: ET.Element, name: str, p: Path) -> tuple[str, float, float] | None:
+    """A joint's ``<mimic joint= multiplier= offset=>`` (defaults 1 and 0), or None."""
+    mim = el.find("mimic")
+    if mim is None:
+        return None
+    if not mim.get("joint"):
+        raise ModelError(f"{p}: joint {name!r}: <mimic> without a joint= leader")
+    mult = _attr_float(mim, "multiplier", f"joint {name!r} mimic", p)
+    off = _attr_float(mim, "offset", f"joint {name!r} mimic", p)
+    return (str(mim.get("joint")), 1.0 if mult is None else mult, 0.0 if off is None else off)
+
+
+def lock_mimics(info: UrdfInfo, joints: tuple[str, ...], locked: list[tuple[str, float]],
+                named: set[str]) -> list[tuple[str, float]]:
+    """The locked positions with every mimic joint where its leader puts it
+    (``multiplier * q_leader + offset``, rad or m). ``joints``: the actuated joints,
+    ``locked``: (joint, position) of the others, ``named``: the joints the config locks
+    explicitly. A mimic joint cannot be actuated, locked on its own, or follow an actuated
+    leader (one actuator driving two joints): :class:`~iacli.errors.ModelError`."""
+    pos = dict(locked)
+    for j in joints:
+        m = info.joints[j].mimic
+        if m is not None:
+            raise ModelError(f"joint {j!r} mimics {m[0]!r}: a mimic joint follows its leader "
+                             f"and cannot be actuated (actuate {m[0]!r}, leave {j!r} out)")
+    out = []
+    for j, q in locked:
+        m = info.joints[j].mimic
+        if m is None:
+            out.append((j, q))
+            continue
+        if j in named:
+            raise ModelError(f"joint {j!r} follows {m[0]!r} (mimic): lock {m[0]!r} instead")
+        if m[0] in joints:
+            raise ModelError(f"joint {j!r} mimics the actuated joint {m[0]!r}: one actuator "
+                             f"driving two joints is not supported; lock {m[0]!r} too")
+        out.append((j, m[1] * pos[m[0]] + m[2]))
+    return out

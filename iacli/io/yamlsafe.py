@@ -19,6 +19,9 @@ from iacli.errors import ConfigError
 MAX_DEPTH = 64
 """Deepest nesting of mappings and lists accepted (a config needs fewer than 10)."""
 
+MAX_BYTES = 1 << 20
+"""Largest file read (a config is a few kB; a 50 MB file took minutes to refuse)."""
+
 MAX_QUOTE = 60
 """Longest piece of the offending text quoted in an error message."""
 
@@ -93,3 +96,22 @@ def load_yaml(text: str, path: Path) -> Any:
 def _short(text: str) -> str:
     text = " ".join(text.split())
     return text if len(text) <= 200 else text[:200] + "..."
+
+
+def read_yaml_file(path: Path, what: str) -> Any:
+    """The document of the YAML file ``path`` (a ``what``, e.g. "config"), never empty;
+    a missing, unreadable, too big (> :data:`MAX_BYTES`) or empty file, or invalid YAML, is
+    a one-line :class:`~iacli.errors.ConfigError`."""
+    try:
+        size = path.stat().st_size
+        if size > MAX_BYTES:
+            raise ConfigError(f"{path}: {size} bytes: not a {what} (at most 1 MB)")
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: {what} file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc})") from None
+    data = load_yaml(text, path)
+    if data is None:
+        raise ConfigError(f"{path}: the file is empty")
+    return data

@@ -574,21 +574,22 @@ def _mimic_config(tmp_path: Path, mimic: str, robot: dict[str, Any]) -> Path:
 
 
 def test_urdf_mimic_joint_follows_its_leader(tmp_path: Path) -> None:
-    """A mimic joint is left out of the default joints and locked where its leader's lock
-    puts it (multiplier x leader + offset)."""
+    """A mimic joint is locked where its leader's lock puts it (multiplier x leader +
+    offset)."""
     cfg = load_config(_mimic_config(
         tmp_path, '<mimic joint="arm_5_joint" multiplier="-2" offset="0.1"/>',
         {"joints": list(JOINTS[:4]), "locked": {"arm_5_joint": 0.3}}))
     assert dict(cfg.robot.locked) == pytest.approx({"arm_5_joint": 0.3, "arm_6_joint": -0.5})
+    # the default joints leave out the mimic joint and its leader (a gripper's fingers)
+    cfg2 = load_config(_mimic_config(tmp_path, '<mimic joint="arm_5_joint"/>', {}))
+    assert cfg2.joints == JOINTS[:4]
+    assert dict(cfg2.robot.locked) == {"arm_5_joint": 0.0, "arm_6_joint": 0.0}
 
 
 @pytest.mark.parametrize("robot,expect", [
     ({"joints": list(JOINTS)}, "robot: joint 'arm_6_joint' mimics 'arm_5_joint': a mimic "
      "joint follows its leader and cannot be actuated (actuate 'arm_5_joint', leave "
      "'arm_6_joint' out)"),
-    # the default joints leave the mimic joint out but keep its leader: say so
-    ({}, "robot: joint 'arm_6_joint' mimics the actuated joint 'arm_5_joint': one actuator "
-     "driving two joints is not supported; lock 'arm_5_joint' too"),
     ({"joints": list(JOINTS[:5])}, "robot: joint 'arm_6_joint' mimics the actuated joint "
      "'arm_5_joint': one actuator driving two joints is not supported; lock 'arm_5_joint' "
      "too"),

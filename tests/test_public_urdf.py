@@ -4,6 +4,7 @@ zero-mass frames, transmissions), with an uncertain payload on ``tool0``."""
 from __future__ import annotations
 
 import importlib.metadata
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
@@ -267,3 +268,76 @@ def test_panda_as_shipped_with_its_mimic_finger(tmp_path: Path) -> None:
         slack = 1e-9 * (1 + np.abs(tau))
         assert np.all(env.lower[k] - slack <= tau) and np.all(tau <= env.upper[k] + slack)
     assert np.all(env.upper - env.lower > 0)
+
+
+ARMS = ("panda_description/urdf/panda.urdf", "panda_description/urdf/panda_collision.urdf",
+        "so_arm_description/urdf/so100.urdf", "so_arm_description/urdf/so101.urdf",
+        "xarm_description/urdf/xarm7.urdf", "z1_description/urdf/z1.urdf",
+        "baxter_description/urdf/baxter.urdf", "asr_twodof_description/urdf/TwoDofs.urdf",
+        "double_pendulum_description/urdf/double_pendulum.urdf",
+        *(f"ur_description/urdf/{u}" for u in (
+            "ur3_robot.urdf", "ur3_gripper.urdf", "ur3_joint_limited_robot.urdf",
+            "ur5_robot.urdf", "ur5_gripper.urdf", "ur5_joint_limited_robot.urdf",
+            "ur10_robot.urdf", "ur10_joint_limited_robot.urdf")))
+ROBOTS_REL = "cmeel.prefix/share/example-robot-data/robots"
+
+
+@pytest.mark.parametrize("rel", ARMS)
+def test_every_shipped_arm_loads_as_is(tmp_path: Path, rel: str) -> None:
+    """Every arm URDF example-robot-data ships, unedited, with the default config (every
+    independent joint actuated; grippers' mimic fingers locked): the envelope of the
+    point box equals pinocchio's torque of the full model at the locked positions, plus the
+    URDF's damping and friction."""
+    urdf = Path(str(importlib.metadata.distribution("example-robot-data").locate_file(
+        f"{ROBOTS_REL}/{rel}")))
+    if not urdf.is_file():
+        pytest.skip(f"example-robot-data has no {rel}")
+    cfg_p = tmp_path / "arm.yaml"
+    cfg_p.write_text(yaml.safe_dump({"robot": {"urdf": str(urdf)}}))
+    cfg = load_config(cfg_p)
+    model = build_model(cfg)
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-1, 1, (6, cfg.n))
+    qd = rng.uniform(0.2, 1, (6, cfg.n)) * rng.choice([-1.0, 1.0], (6, cfg.n))
+    qdd = rng.uniform(-1, 1, (6, cfg.n))
+    env = torque_envelope(model, q, qd, qdd)
+    full = pin.buildModelFromUrdf(str(urdf))
+    fd = full.createData()
+    locked = dict(cfg.robot.locked)
+    info = cfg.urdf_info
+    for k in range(6):
+        qq, vv, aa = pin.neutral(full), np.zeros(full.nv), np.zeros(full.nv)
+        for i in range(1, full.njoints):
+            nm, jm = full.names[i], full.joints[i]
+            val = q[k, cfg.joints.index(nm)] if nm in cfg.joints else locked[nm]
+            if jm.nq == 2:
+                qq[jm.idx_q:jm.idx_q + 2] = np.cos(val), np.sin(val)
+            else:
+                qq[jm.idx_q] = val
+            if nm in cfg.joints:
+                vv[jm.idx_v] = qd[k, cfg.joints.index(nm)]
+                aa[jm.idx_v] = qdd[k, cfg.joints.index(nm)]
+        tau_full = pin.rnea(full, fd, qq, vv, aa)
+        for c, nm in enumerate(cfg.joints):
+            j = info.joints[nm]
+            tau = (tau_full[full.joints[full.getJointId(nm)].idx_v] + j.damping * qd[k, c]
+                   + j.friction * np.sign(qd[k, c]))
+            slack = 1e-9 * (1 + abs(tau))
+            assert env.lower[k, c] - slack <= tau <= env.upper[k, c] + slack, (nm, k)
+
+
+def test_xacro_and_empty_urdfs_say_what_to_do(tmp_path: Path) -> None:
+    from iacli.errors import ConfigError
+
+    xacro = tmp_path / "arm.urdf.xacro"
+    xacro.write_text('<robot name="a" xmlns:xacro="http://wiki.ros.org/xacro">\n'
+                     '  <xacro:macro name="m"><link name="x"/></xacro:macro>\n</robot>\n')
+    empty = tmp_path / "empty.urdf"
+    empty.write_text('<robot name="e" xmlns:xacro="http://wiki.ros.org/xacro"></robot>\n')
+    for urdf, needle in ((xacro, "a xacro file, not a URDF: expand it first (xacro "
+                                 "arm.urdf.xacro > robot.urdf)"),
+                         (empty, "the robot has no <link>")):
+        cfg_p = tmp_path / "c.yaml"
+        cfg_p.write_text(yaml.safe_dump({"robot": {"urdf": str(urdf)}}))
+        with pytest.raises(ConfigError, match=re.escape(needle)):
+            load_config(cfg_p)

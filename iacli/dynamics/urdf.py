@@ -72,8 +72,11 @@ class UrdfInfo:
 
     @property
     def independent_joints(self) -> list[str]:
-        """The movable joints that are not mimic joints (the default actuated set)."""
-        return [j for j in self.movable_joints if self.joints[j].mimic is None]
+        """The default actuated set: the movable joints that neither mimic another joint
+        nor are mimicked (a gripper's fingers are locked, the arm is actuated)."""
+        led = {j.mimic[0] for j in self.joints.values() if j.mimic is not None}
+        return [j for j in self.movable_joints
+                if self.joints[j].mimic is None and j not in led]
 
 
 def rpy_matrix(r: float, p: float, y: float) -> FloatArray:
@@ -116,8 +119,7 @@ def read_urdf(path: str | Path) -> UrdfInfo:
         raise ModelError(f"{p}: not a valid XML/URDF file ({exc})") from None
     except OSError as exc:
         raise ModelError(f"{p}: cannot read URDF ({exc.strerror})") from None
-    if root_el.tag != "robot":
-        raise ModelError(f"{p}: root element is <{root_el.tag}>, expected <robot>")
+    _check_root(root_el, p)
 
     links: dict[str, UrdfInertial | None] = {}
     for el in root_el.findall("link"):
@@ -197,6 +199,23 @@ def read_urdf(path: str | Path) -> UrdfInfo:
     roots = _check_tree(links, joints, parent_of, p)
     return UrdfInfo(path=p, name=root_el.get("name", ""), root=roots[0], links=links,
                     joints=joints)
+
+
+XACRO_NS = "http://wiki.ros.org/xacro"
+
+
+def _check_root(root_el: ET.Element, p: Path) -> None:
+    """The root is a ``<robot>`` with links: a xacro source (``.xacro``, or ``xacro:``
+    elements: macros, includes, properties) or a file without any link is not a URDF iacli
+    can read: say what to do."""
+    if root_el.tag != "robot":
+        raise ModelError(f"{p}: root element is <{root_el.tag}>, expected <robot>")
+    tags = {el.tag for el in root_el.iter()}
+    if p.suffix == ".xacro" or any(t.startswith("{" + XACRO_NS + "}") for t in tags):
+        raise ModelError(f"{p}: a xacro file, not a URDF: expand it first "
+                         f"(xacro {p.name} > robot.urdf)")
+    if "link" not in tags:
+        raise ModelError(f"{p}: the robot has no <link> (an empty or macro-only file?)")
 
 
 def _check_tree(links: dict[str, UrdfInertial | None], joints: dict[str, UrdfJoint],

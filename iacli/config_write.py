@@ -88,6 +88,22 @@ class _Writer:
             self.line(depth + 1, f"{_q(j)}: {fival(iv)}", f"{key}.{j}")
 
 
+def _write_robot(w: _Writer, cfg: Config, path: Path) -> None:
+    """The ``robot:`` section (the URDF path relative to the written file)."""
+    joints = cfg.joints
+    rel = os.path.relpath(cfg.robot.urdf, Path(path).resolve().parent)
+    w.line(0, "robot:")
+    w.line(1, f"urdf: {_q(Path(rel).as_posix())}")
+    w.line(1, "joints: [" + ", ".join(_q(j) for j in joints) + "]")
+    # a mimic joint's lock follows from its leader's (and may not be written: it is refused)
+    own = [(j, v) for j, v in cfg.robot.locked if cfg.urdf_info.joints[j].mimic is None]
+    if own:
+        w.line(1, "locked:")
+        for j, v in own:
+            w.line(2, f"{_q(j)}: {fnum(v)}")
+    w.line(1, "gravity: [" + ", ".join(fnum(g) for g in cfg.robot.gravity) + "]")
+
+
 def dump_config(cfg: Config, path: Path, *, header: Sequence[str] = (),
                 notes: dict[str, str] | None = None) -> str:
     """YAML text of ``cfg`` as it would be written to ``path`` (module docstring)."""
@@ -97,15 +113,7 @@ def dump_config(cfg: Config, path: Path, *, header: Sequence[str] = (),
     if header:
         w.lines.append("")
     joints = cfg.joints
-    rel = os.path.relpath(cfg.robot.urdf, Path(path).resolve().parent)
-    w.line(0, "robot:")
-    w.line(1, f"urdf: {_q(Path(rel).as_posix())}")
-    w.line(1, "joints: [" + ", ".join(_q(j) for j in joints) + "]")
-    if cfg.robot.locked:
-        w.line(1, "locked:")
-        for j, v in cfg.robot.locked:
-            w.line(2, f"{_q(j)}: {fnum(v)}")
-    w.line(1, "gravity: [" + ", ".join(fnum(g) for g in cfg.robot.gravity) + "]")
+    _write_robot(w, cfg, path)
     lim = cfg.limits
     if any(x is not None for x in (lim.torque, lim.current, lim.velocity, lim.acceleration)):
         w.line(0, "limits:")

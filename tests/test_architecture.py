@@ -38,7 +38,7 @@ ALLOWED: dict[str, int] = {
     "iacli/config.py::parse_config": 93,           # velocity_error (issue 11)
     "iacli/detection/detector.py::Detector._prepare": 82,      # need_qdd (issue 11)
     "iacli/detection/momentum.py::MomentumEnvelope.push_rows": 115,   # issue 11
-    "iacli/config_write.py::dump_config": 124,      # detection.form (issue 11)
+    "iacli/config_write.py::dump_config": 116,      # detection.form (issue 11)
     "iacli/detection/detector.py::Detector.run": 155,          # the momentum branch
     "iacli/dynamics/envelope.py::torque_envelope": 96,
     "iacli/dynamics/exact.py::exact_bounds": 91,

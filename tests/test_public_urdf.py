@@ -254,6 +254,13 @@ def test_panda_as_shipped_with_its_mimic_finger(tmp_path: Path) -> None:
     cfg = load_config(cfg_p)
     assert dict(cfg.robot.locked) == {"panda_finger_joint1": 0.02,
                                       "panda_finger_joint2": 0.02}
+    # written back (as iacli calibrate does): the mimic joint's lock is derived, not written
+    from iacli.config_write import dump_config
+
+    back = tmp_path / "back.yaml"
+    back.write_text(dump_config(cfg, back))
+    assert "panda_finger_joint2" not in back.read_text()
+    assert load_config(back).robot.locked == cfg.robot.locked
     model = build_model(cfg)
     rng = np.random.default_rng(3)
     q, qd, qdd = (rng.uniform(-1, 1, (20, 7)) for _ in range(3))

@@ -74,7 +74,8 @@ class UrdfInfo:
     def independent_joints(self) -> list[str]:
         """The default actuated set: the movable joints that neither mimic another joint
         nor are mimicked (a gripper's fingers are locked, the arm is actuated)."""
-        led = {j.mimic[0] for j in self.joints.values() if j.mimic is not None}
+        led = {j.mimic[0] for j in self.joints.values()
+               if j.mimic is not None and j.type in MOVABLE}     # a fixed joint follows none
         return [j for j in self.movable_joints
                 if self.joints[j].mimic is None and j not in led]
 

@@ -55,7 +55,7 @@ def read_trajectory_csv(path: str | Path, joints: Sequence[str]) -> Trajectory:
             # index_col=False: rows longer than the header must not become an index
             df = pd.read_csv(p, index_col=False)
         if any(issubclass(w.category, pd.errors.ParserWarning) for w in caught):
-            raise TrajectoryError(f"{p}: {_ragged_row(p)}")
+            raise TrajectoryError(f"{p}: {_not_a_trajectory(p) or _ragged_row(p)}")
     except FileNotFoundError:
         raise TrajectoryError(f"{p}: trajectory file not found") from None
     except pd.errors.EmptyDataError:
@@ -72,7 +72,7 @@ def read_trajectory_csv(path: str | Path, joints: Sequence[str]) -> Trajectory:
     if missing:
         shown = ", ".join(missing[:4]) + (f" and {len(missing) - 4} more" if len(missing) > 4
                                           else "")
-        raise TrajectoryError(f"{p}: missing column(s) {shown}")
+        raise TrajectoryError(f"{p}: {_not_a_trajectory(p) or 'missing column(s) ' + shown}")
     if len(df) == 0:
         raise TrajectoryError(f"{p}: no samples (only a header)")
     data = {}
@@ -141,6 +141,24 @@ def quintic(
 def _header(p: Path) -> list[str]:
     with p.open(newline="", encoding="utf-8", errors="replace") as fh:
         return next(csv.reader(fh), [])
+
+
+def _not_a_trajectory(p: Path) -> str | None:
+    """What the file is when it is one of iacli's other CSVs (a robot log, detect's
+    envelope.csv), from its first header line; None otherwise."""
+    with p.open(newline="", encoding="utf-8", errors="replace") as fh:
+        for row in csv.reader(fh):
+            if row and not row[0].startswith("#"):
+                break
+        else:
+            return None
+    if any(c.endswith("/signal") for c in row) and any(c.endswith("/upper") for c in row):
+        return ("iacli detect's envelope.csv (signal / lower / upper columns), not a "
+                "trajectory (time, <joint>/position, /velocity, /acceleration)")
+    if any(c.endswith("/effort") for c in row) and any(c.endswith("/position") for c in row):
+        return ("a robot log (position / velocity / effort columns: iacli detect reads it), "
+                "not a trajectory (time, <joint>/position, /velocity, /acceleration)")
+    return None
 
 
 def _ragged_row(p: Path) -> str:

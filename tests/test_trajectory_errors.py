@@ -324,3 +324,21 @@ def test_duplicate_required_column(config: Path, tmp_path: Path) -> None:
     lines[0] = ",".join(head) + "," + head[1]
     traj = write(tmp_path, "\n".join(lines) + "\n")
     check_csv_error(config, traj, f"{traj}: column(s) {head[1]} appear more than once")
+
+
+def test_a_robot_log_or_an_envelope_given_as_trajectory_says_what_it_is(
+        config: Path, tmp_path: Path) -> None:
+    """A detect log (it said "row 2: 37 fields, the header has 1") and detect's own
+    envelope.csv given to -t: one line naming what the file is."""
+    log = ROOT / "samples" / "lwa4p" / "detect" / "lwa4p_free.csv"
+    check_csv_error(config, log, f"{log}: a robot log (position / velocity / effort columns: "
+                    "iacli detect reads it), not a trajectory (time, <joint>/position, "
+                    "/velocity, /acceleration)")
+    out = tmp_path / "rep"
+    res = runner.invoke(app, ["detect", str(ROOT / "configs" / "lwa4p_detect.yaml"), str(log),
+                              "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.stderr
+    env = out / "envelope.csv"
+    check_csv_error(config, env, f"{env}: iacli detect's envelope.csv (signal / lower / upper "
+                    "columns), not a trajectory (time, <joint>/position, /velocity, "
+                    "/acceleration)")

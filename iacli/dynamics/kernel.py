@@ -511,6 +511,31 @@ def _ip10(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, c0: 
             a2 * c2)
 
 
+@_inline
+def joint_poses(s: int, q: FloatArray, prism: IntArray, rot0: FloatArray, rk1: FloatArray,
+                rk2: FloatArray, pos0: FloatArray, axis: FloatArray, rr: FloatArray,
+                pp: FloatArray) -> None:
+    """Sample ``s``: the pose of every joint frame in its parent, rotation ``rr`` (n, 3, 3)
+    and origin ``pp`` (n, 3) (m), from ``q`` (n, T) (rad or m), as
+    :func:`iacli.dynamics.regressor.joint_poses`."""
+    for i in range(prism.shape[0]):
+        if prism[i]:
+            for a in range(3):
+                for b in range(3):
+                    rr[i, a, b] = rot0[i, a, b]
+            for a in range(3):
+                ru = rot0[i, a, 0] * axis[i, 0] + rot0[i, a, 1] * axis[i, 1] \
+                    + rot0[i, a, 2] * axis[i, 2]
+                pp[i, a] = pos0[i, a] + ru * q[i, s]
+        else:
+            sn = np.sin(q[i, s])
+            c1 = 1.0 - np.cos(q[i, s])
+            for a in range(3):
+                for b in range(3):
+                    rr[i, a, b] = rot0[i, a, b] + rk1[i, a, b] * sn + rk2[i, a, b] * c1
+                pp[i, a] = pos0[i, a]
+
+
 @_jit
 def _exact_kernel(
     parent: IntArray, rot0: FloatArray, rk1: FloatArray, rk2: FloatArray, pos0: FloatArray,
@@ -585,22 +610,7 @@ def _exact_kernel(
     base_diag = np.empty(2)
     for s in range(t):
         # ---- joint poses and forward pass (centre acceleration)
-        for i in range(n):
-            if prism[i]:
-                for a in range(3):
-                    for b in range(3):
-                        rr[i, a, b] = rot0[i, a, b]
-                for a in range(3):
-                    ru = rot0[i, a, 0] * axis[i, 0] + rot0[i, a, 1] * axis[i, 1] \
-                        + rot0[i, a, 2] * axis[i, 2]
-                    pp[i, a] = pos0[i, a] + ru * q[i, s]
-            else:
-                sn = np.sin(q[i, s])
-                c1 = 1.0 - np.cos(q[i, s])
-                for a in range(3):
-                    for b in range(3):
-                        rr[i, a, b] = rot0[i, a, b] + rk1[i, a, b] * sn + rk2[i, a, b] * c1
-                    pp[i, a] = pos0[i, a]
+        joint_poses(s, q, prism, rot0, rk1, rk2, pos0, axis, rr, pp)
         for i in range(n):
             p = parent[i]
             r = rr[i]

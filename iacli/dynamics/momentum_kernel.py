@@ -157,22 +157,7 @@ def _kinematics(s: int, q: FloatArray, qd: FloatArray, parent: IntArray, rot0: F
     """Sample ``s``: joint poses ``rr``, ``pp`` (n, 3, 3), (n, 3); velocities ``w``, ``v``
     (n, 3) without gravity; the gravity acceleration ``g`` (n, 3); joint frames."""
     n = parent.shape[0]
-    for i in range(n):
-        if prism[i]:
-            for a in range(3):
-                for b in range(3):
-                    rr[i, a, b] = rot0[i, a, b]
-            for a in range(3):
-                ru = rot0[i, a, 0] * axis[i, 0] + rot0[i, a, 1] * axis[i, 1] \
-                    + rot0[i, a, 2] * axis[i, 2]
-                pp[i, a] = pos0[i, a] + ru * q[i, s]
-        else:
-            sn = np.sin(q[i, s])
-            c1 = 1.0 - np.cos(q[i, s])
-            for a in range(3):
-                for b in range(3):
-                    rr[i, a, b] = rot0[i, a, b] + rk1[i, a, b] * sn + rk2[i, a, b] * c1
-                pp[i, a] = pos0[i, a]
+    kn.joint_poses(s, q, prism, rot0, rk1, rk2, pos0, axis, rr, pp)
     for i in range(n):
         p = parent[i]
         r = rr[i]

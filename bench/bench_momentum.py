@@ -27,7 +27,6 @@ import argparse
 import dataclasses
 import importlib.metadata
 import json
-import math
 import sys
 import tempfile
 import time
@@ -40,8 +39,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT / "scripts"))
+import ur10_study  # noqa: E402
 from bench_detect import rnea_baseline  # noqa: E402
-from ur10_study import bump  # noqa: E402
 
 PANDA_REL = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
 ARM = tuple(f"panda_joint{i}" for i in range(1, 8))
@@ -92,31 +91,11 @@ def config(tmp: Path, urdf: Path, form: str, accel: str = "auto",
     return p
 
 
-def caught(det: Any, chunk: Any, j: int, t0: float, amp: float) -> float | None:
-    """Delay (s) of the first event on joint ``j`` within the bump (+0.3 s), or None."""
-    from iacli.logs.base import MemoryLog
-
-    eff = chunk.effort.copy()
-    eff[:, j] += amp * bump(chunk.t, t0)
-    res = det.run(MemoryLog(dataclasses.replace(chunk, effort=eff)))
-    for ev in res.events:
-        if ARM[j] in ev.joints and t0 <= ev.t_end and ev.t_start <= t0 + 0.9:
-            return max(0.0, float(ev.t_start) - t0)
-    return None
-
-
-def smallest(det: Any, chunk: Any, j: int, t0: float, sign: float, hi: float = 80.0,
-             tol: float = 0.1) -> tuple[float, float | None]:
-    if caught(det, chunk, j, t0, sign * hi) is None:
-        return math.inf, None
-    lo = 0.0
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        if caught(det, chunk, j, t0, sign * mid) is None:
-            lo = mid
-        else:
-            hi = mid
-    return hi, caught(det, chunk, j, t0, sign * hi)
+def smallest(det: Any, chunk: Any, j: int, t0: float, sign: float
+             ) -> tuple[float, float | None]:
+    """Smallest |A| (N·m, torque signal) caught at ``t0``, to 0.1 N·m, and its delay."""
+    return ur10_study.smallest(det, chunk, j, t0, sign, hi=80.0, tol=0.1, joints=ARM,
+                               gain=(1.0,) * len(ARM))
 
 
 def window(chunk: Any, t_a: float, t_b: float) -> Any:

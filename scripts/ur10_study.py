@@ -104,30 +104,33 @@ def run(det: Any, chunk: Any) -> Any:
     return det.run(MemoryLog(chunk))
 
 
-def caught(det: Any, chunk: Any, j: int, t0: float, amp: float) -> float | None:
-    """Delay (s) of the first event on joint ``j`` within the bump (+0.3 s), or None."""
+def caught(det: Any, chunk: Any, j: int, t0: float, amp: float,
+           joints: tuple[str, ...] = JOINTS, gain: tuple[float, ...] = K) -> float | None:
+    """Delay (s) of the first event on joint ``j`` within the bump (+0.3 s), or None; the
+    bump of ``amp`` N·m enters the logged effort as ``amp / gain[j]`` (N·m/A; 1: torque)."""
     eff = chunk.effort.copy()
-    eff[:, j] += amp / K[j] * bump(chunk.t, t0)
+    eff[:, j] += amp / gain[j] * bump(chunk.t, t0)
     res = run(det, dataclasses.replace(chunk, effort=eff))
     for ev in res.events:
-        if JOINTS[j] in ev.joints and t0 <= ev.t_end and ev.t_start <= t0 + 0.9:
+        if joints[j] in ev.joints and t0 <= ev.t_end and ev.t_start <= t0 + 0.9:
             return max(0.0, float(ev.t_start) - t0)
     return None
 
 
 def smallest(det: Any, chunk: Any, j: int, t0: float, sign: float,
-             hi: float = 200.0, tol: float = 0.5) -> tuple[float, float | None]:
-    """Smallest |A| (N·m) caught at ``t0`` (bisection to ``tol``) and its delay."""
-    if caught(det, chunk, j, t0, sign * hi) is None:
+             hi: float = 200.0, tol: float = 0.5, **kw: Any) -> tuple[float, float | None]:
+    """Smallest |A| (N·m) caught at ``t0`` (bisection to ``tol``) and its delay; ``kw``:
+    :func:`caught`'s ``joints`` and ``gain``."""
+    if caught(det, chunk, j, t0, sign * hi, **kw) is None:
         return math.inf, None
     lo = 0.0
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        if caught(det, chunk, j, t0, sign * mid) is None:
+        if caught(det, chunk, j, t0, sign * mid, **kw) is None:
             lo = mid
         else:
             hi = mid
-    return hi, caught(det, chunk, j, t0, sign * hi)
+    return hi, caught(det, chunk, j, t0, sign * hi, **kw)
 
 
 def study(shared: Path, joints: tuple[int, ...] = (0, 1, 2, 3),

@@ -418,3 +418,20 @@ def test_friction_offset_and_velocity_error_beyond_the_band(tmp_path: Path,
         env = MomentumEnvelope(model, FILTERS[filt], fs, "torque", "held", np.full(n, eps))
         out = env.push(t, q, qd_meas, effort[:, model.perm])
         assert np.all(out.signal >= out.lower) and np.all(out.signal <= out.upper), extra
+
+
+@pytest.mark.parametrize("spec", [FilterSpec("lowpass", 2, 8.0, None),
+                                  FilterSpec("butterworth", 2, 8.0, None),
+                                  FilterSpec("moving_average", 1, None, 0.01),
+                                  FilterSpec("none", 1, None, None)])
+def test_filter_layouts_agree_across_blocks(spec: FilterSpec) -> None:
+    """The envelope filters channel-major (C, T) blocks: the same values as (T, C), and a
+    stream cut into blocks (state carried) equals the whole stream filtered at once."""
+    x = np.random.default_rng(4).normal(size=(300, 5))
+    filt = RecursiveFilter(spec, 500.0)
+    whole, _ = filt.apply(x, None)
+    parts, state = [], None
+    for a, b in ((0, 7), (7, 150), (150, 300)):
+        y, state = filt.apply(np.ascontiguousarray(x[a:b].T), state, axis=1)
+        parts.append(y)
+    assert np.allclose(np.concatenate(parts, axis=1).T, whole, rtol=1e-12, atol=1e-14)

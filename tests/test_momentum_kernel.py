@@ -131,7 +131,8 @@ def test_extremes_equal_body_extremes(model: RobotModel) -> None:
     pinom = np.array([b.pi_link(b.mass_nom, b.com_nom, b.ic_nom) for b in bodies])
     absmax = np.array([pi_absmax(b) for b in bodies])
     up, lo, nom, mag = (np.zeros((n, t)) for _ in range(4))
-    mk.rigid_extremes(model, y, offs, pinom, absmax, up, lo, nom, mag, threads=2)
+    mk.rigid_extremes(model, np.ascontiguousarray(y.T), offs, pinom, absmax, up, lo, nom, mag,
+                      threads=2)
     e_up, e_lo, e_nom, e_mag = (np.zeros((n, t)) for _ in range(4))
     for bi, b in enumerate(bodies):
         yb = y[:, offs[bi]: offs[bi] + 10 * n].reshape(t, n, 10).transpose(2, 1, 0)
@@ -200,7 +201,7 @@ def test_extremes_of_real_filtered_rows_contain_the_box(model: RobotModel) -> No
     pinom = np.array([b.pi_link(b.mass_nom, b.com_nom, b.ic_nom) for b in bodies])
     absmax = np.array([pi_absmax(b) for b in bodies])
     up, lo, nom, mag = (np.zeros((n, tt)) for _ in range(4))
-    mk.rigid_extremes(model, y, offs, pinom, absmax, up, lo, nom, mag)
+    mk.rigid_extremes(model, np.ascontiguousarray(y.T), offs, pinom, absmax, up, lo, nom, mag)
     np_up, np_lo = np.zeros((n, tt)), np.zeros((n, tt))
     vals = np.zeros((n, tt))
     tol = 1e-9 * (1.0 + mag)

@@ -76,7 +76,9 @@ fraction of ``sum |h|`` and is added, times the running maximum of the input."""
 
 class RecursiveFilter:
     """The detection filter as a recursion (second-order sections, or an FIR for the
-    moving average), applied column-wise to (T, C) blocks with zero initial state."""
+    moving average), applied along time to blocks with zero initial state: (T, C) with
+    ``axis=0``, or channel-major (C, T) with ``axis=1`` (the envelope's layout: time
+    contiguous, no transposed copies)."""
 
     def __init__(self, spec: FilterSpec, fs: float) -> None:
         self.kind = spec.kind
@@ -123,24 +125,31 @@ class RecursiveFilter:
                              f"{fs:g} Hz; raise cutoff_hz or lower the order")
         return np.asarray(h[:max(1, int(np.argmax(small)))])
 
-    def apply(self, x: FloatArray, state: FloatArray | None) -> tuple[FloatArray, FloatArray]:
-        """Filter ``x`` (T, C) from ``state`` (``None``: zero); returns (y, new state)."""
+    def apply(self, x: FloatArray, state: FloatArray | None, axis: int = 0
+              ) -> tuple[FloatArray, FloatArray]:
+        """Filter ``x`` along time (``axis`` 0: (T, C); 1: (C, T)) from ``state`` (``None``:
+        zero; a state only continues a call with the same layout); returns (y, new
+        state)."""
         from scipy.signal import lfilter, sosfilt
 
+        c = x.shape[1 - axis]
         if self.sos is not None:
-            zi = state if state is not None else np.zeros((self.sos.shape[0], 2, x.shape[1]))
-            y, zf = sosfilt(self.sos, x, axis=0, zi=zi)
+            shape = (self.sos.shape[0], 2, c) if axis == 0 else (self.sos.shape[0], c, 2)
+            zi = state if state is not None else np.zeros(shape)
+            y, zf = sosfilt(self.sos, x, axis=axis, zi=zi)
             return np.asarray(y), np.asarray(zf)
         assert self.fir is not None
         if self.fir.shape[0] == 1:
-            return x * self.fir[0], np.zeros((0, x.shape[1]))
-        zi = state if state is not None else np.zeros((self.fir.shape[0] - 1, x.shape[1]))
-        y, zf = lfilter(self.fir, [1.0], x, axis=0, zi=zi)
+            return x * self.fir[0], np.zeros((0, c))
+        k = self.fir.shape[0] - 1
+        zi = state if state is not None else np.zeros((k, c) if axis == 0 else (c, k))
+        y, zf = lfilter(self.fir, [1.0], x, axis=axis, zi=zi)
         return np.asarray(y), np.asarray(zf)
 
 
 class FirStream:
-    """Causal FIR ``y_k = sum_j g_j z_{k-j}`` of (T, C) blocks, zero initial state."""
+    """Causal FIR ``y_k = sum_j g_j z_{k-j}`` of channel-major (C, T) blocks, zero initial
+    state."""
 
     def __init__(self, g: FloatArray) -> None:
         self.g = np.asarray(g, float)
@@ -151,13 +160,13 @@ class FirStream:
 
         k = self.g.shape[0]
         if self.hist is None:
-            self.hist = np.zeros((k - 1, z.shape[1]))
-        full = np.concatenate([self.hist, z], axis=0)
-        self.hist = full[full.shape[0] - (k - 1):].copy() if k > 1 else full[:0].copy()
+            self.hist = np.zeros((z.shape[0], k - 1))
+        full = np.concatenate([self.hist, z], axis=1)
+        self.hist = full[:, full.shape[1] - (k - 1):].copy() if k > 1 else full[:, :0].copy()
         if k == 1:
             return np.asarray(z * self.g[0], dtype=np.float64)
-        y = oaconvolve(full, self.g[:, None], axes=0)
-        return np.asarray(y[k - 1:k - 1 + z.shape[0]])
+        y = oaconvolve(full, self.g[None, :], axes=1)
+        return np.asarray(y[:, k - 1:k - 1 + z.shape[1]])
 
 
 # --------------------------------------------------------------------------- envelope
@@ -313,7 +322,7 @@ class MomentumEnvelope:
     def _rigid_bounds(self, parts: dict[str, FloatArray], y: FloatArray, offs: list[int],
                       n: int, tt: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """The rigid-body + rotor + viscous part over the box, exact on the filtered rows
-        (``y`` (T, C) the filtered block, ``offs`` the first column of each uncertain
+        (``y`` (C, T) the filtered block, ``offs`` the first row of each uncertain
         body's rows): (upper, lower, nominal, magnitude bound), (n, T) each, N·m, model
         order."""
         jb = self.model.joint_box
@@ -377,8 +386,8 @@ class MomentumEnvelope:
         add("fric_mid", 0.5 * (f_lo + f_hi))
         add("fric_nom", 0.5 * (cur["fric_nom"] + shifted("fric_nom")))
         add("ones", np.ones((1, tt)))
-        y, seg.states["main"] = self.filt.apply(np.concatenate(cols, axis=0).T,
-                                                seg.states.get("main"))
+        y, seg.states["main"] = self.filt.apply(np.concatenate(cols, axis=0),
+                                                seg.states.get("main"), axis=1)
         parts, starts = _split(y, names, [c.shape[0] for c in cols])
 
         # scale of the recursion's inputs, sum over channels of |x| |pi|max (its rounding
@@ -408,9 +417,9 @@ class MomentumEnvelope:
         if "habs" not in seg.firs:
             seg.firs["habs"] = FirStream(self.habs)
             seg.firs["dh"] = FirStream(self.dh_abs)
-        ha = seg.firs["habs"].push(np.concatenate([f_rad, u2, b_err, ones], axis=0).T).T
+        ha = seg.firs["habs"].push(np.concatenate([f_rad, u2, b_err, ones], axis=0))
         rad_f, u2_f, berr_f, s_abs = ha[:n], ha[n:2 * n], ha[2 * n:3 * n], ha[3 * n:]
-        u1_f = seg.firs["dh"].push(u1.T).T
+        u1_f = seg.firs["dh"].push(u1)
         rm_fir = _running_max(f_rad + u2 + b_err + 1.0 + 2.0 * u1, seg, "fir")
         l1 = self.filt.l1
         tail = 2.0 * TAIL * l1 * rm_fir * (1.0 + np.max(np.abs(jb.disturbance), axis=1)[:, None])
@@ -447,13 +456,13 @@ class MomentumEnvelope:
 
 def _split(y: FloatArray, names: list[str], sizes: list[int]
            ) -> tuple[dict[str, FloatArray], dict[str, int]]:
-    """The filtered block ``y`` (T, C) by channel group: name -> (size, T) view, and each
-    group's first column."""
+    """The filtered block ``y`` (C, T) by channel group: name -> (size, T) view, and each
+    group's first row."""
     parts: dict[str, FloatArray] = {}
     starts: dict[str, int] = {}
     o = 0
     for name, s in zip(names, sizes, strict=True):
-        parts[name] = y[:, o:o + s].T
+        parts[name] = y[o:o + s]
         starts[name] = o
         o += s
     return parts, starts

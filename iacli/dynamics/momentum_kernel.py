@@ -397,23 +397,24 @@ def _extremes_kernel(y: FloatArray, offs: IntArray, b_joint: IntArray, is_anc: I
                      up: FloatArray, lo: FloatArray, nom: FloatArray, mag: FloatArray,
                      s_lo: int, s_hi: int) -> None:
     """Add each uncertain body's exact max / min, nominal and magnitude bound of the rows
-    ``y[s, offs[bi] + i * 10 + p]`` ((T, C) filtered block) to ``up``, ``lo``, ``nom``,
-    ``mag`` (n, T) for samples ``s_lo <= s < s_hi``; rows of joints that are not
-    ancestors of the body (``is_anc[k, i]``) are zero by structure and skipped."""
+    ``y[offs[bi] + i * 10 + p, s]`` ((C, T) filtered block, channel-major) to ``up``,
+    ``lo``, ``nom``, ``mag`` (n, T) for samples ``s_lo <= s < s_hi``; rows of joints that
+    are not ancestors of the body (``is_anc[k, i]``) are zero by structure and skipped.
+    Time is the inner loop (ten contiguous streams per row group)."""
     nb = offs.shape[0]
     n = up.shape[0]
     row = np.empty(10)
-    for s in range(s_lo, s_hi):
-        for bi in range(nb):
-            k = b_joint[bi]
-            for i in range(n):
-                if is_anc[k, i] == 0:
-                    continue
-                o = offs[bi] + i * 10
+    for bi in range(nb):
+        k = b_joint[bi]
+        for i in range(n):
+            if is_anc[k, i] == 0:
+                continue
+            o = offs[bi] + i * 10
+            for s in range(s_lo, s_hi):
                 x_nom = 0.0
                 x_mag = 0.0
                 for c in range(10):
-                    row[c] = y[s, o + c]
+                    row[c] = y[o + c, s]
                     x_nom += row[c] * pinom[bi, c]
                     x_mag += abs(row[c]) * absmax[bi, c]
                 up[i, s] += _body_ext(bi, row, True, bt)
@@ -498,12 +499,12 @@ def rigid_extremes(model: RobotModel, y: FloatArray, offs: list[int], pinom: Flo
                    absmax: FloatArray, up: FloatArray, lo: FloatArray, nom: FloatArray,
                    mag: FloatArray, threads: int = 1) -> None:
     """Add the uncertain bodies' exact extremes of the filtered rows (module docstring)
-    to ``up``, ``lo``, ``nom``, ``mag`` (n, T), in place. ``y`` (T, C) filtered block,
-    ``offs`` the first column of each body's (n * 10) rows, ``pinom``, ``absmax``
+    to ``up``, ``lo``, ``nom``, ``mag`` (n, T), in place. ``y`` (C, T) filtered block
+    (channel-major), ``offs`` the first row of each body's (n * 10) rows, ``pinom``, ``absmax``
     (nb, 10) link-frame nominal parameters and magnitude bounds."""
     a = kn.pack(model).arrays
     b_joint, bt = a[12], a[18]
-    _call(cast(Any, _extremes_kernel), y.shape[0], threads,
+    _call(cast(Any, _extremes_kernel), y.shape[1], threads,
           np.ascontiguousarray(y, dtype=np.float64),
           np.asarray(offs, dtype=np.int64), b_joint, ancestors(model), bt,
           np.ascontiguousarray(pinom), np.ascontiguousarray(absmax), up, lo, nom, mag)

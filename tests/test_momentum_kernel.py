@@ -68,8 +68,13 @@ def test_rows_equal_the_numpy_reference(model: RobotModel) -> None:
 
     close(k["p_rest"], r.p_rest)
     close(k["b_rest"], r.b_rest)
-    close(k["p_abs"], r.p_abs)
-    close(k["b_abs"], r.b_abs)
+    # magnitude bounds (the rounding margins' scale) of two evaluation orders of the same
+    # values (the kernel: the certain bodies' body force I v and its absolute twin, the
+    # link-frame matrices of moved axes; numpy: A(v) pi): bounds, and of the same size
+    for key, val in (("p_abs", k["p_rest"]), ("b_abs", k["b_rest"])):
+        assert np.all(k[key] >= np.abs(val))
+        ratio = k[key] / getattr(r, key)
+        assert ratio.min() > 0.9 and ratio.max() < 1.1, (key, ratio.min(), ratio.max())
     for bi in range(len(model.uncertain_bodies)):
         close(k["p_ys"][bi], r.p_ys[bi].reshape(model.n * 10, -1))
         close(k["b_ys"][bi], r.b_ys[bi].reshape(model.n * 10, -1))

@@ -239,22 +239,19 @@ def _ancestor_axes(k: int, anc: IntArray, depth: IntArray, axis: FloatArray,
 
 @kn._inline
 def _certain_rows(k: int, s: int, nd: int, idx: IntArray, sx: FloatArray, dx: FloatArray,
-                  a_p: FloatArray, a_g: FloatArray, rest_pi: FloatArray, abs_pi: FloatArray,
+                  vk: FloatArray, gk: FloatArray, rest_pi: FloatArray, abs_pi: FloatArray,
                   f_p: FloatArray, f_g: FloatArray, f_pa: FloatArray, f_ga: FloatArray,
-                  sa6: FloatArray, av6: FloatArray, p_rest: FloatArray, b_rest: FloatArray,
-                  p_abs: FloatArray, b_abs: FloatArray) -> None:
-    """The certain bodies of joint ``k``: their ``p`` and ``beta`` values and magnitude
-    bounds added to the ancestors' rows at sample ``s``."""
-    for r6 in range(6):
-        f_p[r6] = 0.0
-        f_g[r6] = 0.0
-        f_pa[r6] = 0.0
-        f_ga[r6] = 0.0
-        for j in range(10):
-            f_p[r6] += a_p[r6, j] * rest_pi[k, j]
-            f_g[r6] += a_g[r6, j] * rest_pi[k, j]
-            f_pa[r6] += abs(a_p[r6, j]) * abs_pi[k, j]
-            f_ga[r6] += abs(a_g[r6, j]) * abs_pi[k, j]
+                  sa6: FloatArray, av6: FloatArray, io: FloatArray, sv: FloatArray,
+                  z3: FloatArray, p_rest: FloatArray, b_rest: FloatArray, p_abs: FloatArray,
+                  b_abs: FloatArray) -> None:
+    """The certain bodies of joint ``k`` (velocity ``vk``, gravity acceleration ``gk`` in
+    the joint frame): their momentum ``I v`` and gravity force ``I g`` (the kernel's body
+    force, and its absolute twin for the magnitude bounds), projected on the ancestors'
+    axes into the ``p`` and ``beta`` values at sample ``s``."""
+    _body_force(rest_pi[k], z3, z3, vk[0:3], vk[3:6], f_p, False, io, sv)
+    _body_force(rest_pi[k], z3, z3, z3, gk, f_g, False, io, sv)
+    _body_force(abs_pi[k], z3, z3, vk[0:3], vk[3:6], f_pa, True, io, sv)
+    _body_force(abs_pi[k], z3, z3, z3, gk, f_ga, True, io, sv)
     for d in range(nd):
         i = idx[d]
         p_rest[i, s] += _dot6(sx[d], f_p)
@@ -267,28 +264,24 @@ def _certain_rows(k: int, s: int, nd: int, idx: IntArray, sx: FloatArray, dx: Fl
 
 
 @kn._inline
-def _body_rows(bi: int, s: int, nd: int, idx: IntArray, sx: FloatArray, dx: FloatArray,
-               a_p: FloatArray, a_g: FloatArray, tm: FloatArray, am: FloatArray,
-               a_pt: FloatArray, a_gt: FloatArray, f_pa: FloatArray, f_ga: FloatArray,
-               sa6: FloatArray, av6: FloatArray, p_ys: FloatArray, b_ys: FloatArray,
-               p_abs: FloatArray, b_abs: FloatArray) -> None:
-    """Uncertain body ``bi``: its link-frame regressor rows (``tm`` its joint-from-link
-    parameter map, ``am`` its parameter bounds) and magnitude bounds at sample ``s``."""
+def _body_rows(bi: int, s: int, nd: int, idx: IntArray, sl: FloatArray, dl: FloatArray,
+               a_p: FloatArray, a_g: FloatArray, am: FloatArray, f_pa: FloatArray,
+               f_ga: FloatArray, sa6: FloatArray, av6: FloatArray, p_ys: FloatArray,
+               b_ys: FloatArray, p_abs: FloatArray, b_abs: FloatArray) -> None:
+    """Uncertain body ``bi``: its link-frame regressor rows and magnitude bounds at sample
+    ``s``, from everything moved into its link frame L: the ancestors' axes ``sl`` and
+    ``dl`` (depth, 6), the momentum and gravity-force matrices ``a_p``, ``a_g`` (6, 10) of
+    the body's velocity and gravity acceleration in L (``I_k(T pi) v_k = X* I_L(pi) X v_k``,
+    so ``s^T A(v_k) T = (X s)^T A(X v_k)``: no parameter map per sample); ``am`` its
+    link-frame parameter bounds."""
     for r6 in range(6):
+        x1 = 0.0
+        x2 = 0.0
         for j in range(10):
-            x1 = 0.0
-            x2 = 0.0
-            for c in range(10):
-                x1 += a_p[r6, c] * tm[c, j]
-                x2 += a_g[r6, c] * tm[c, j]
-            a_pt[r6, j] = x1
-            a_gt[r6, j] = x2
-    for r6 in range(6):
-        f_pa[r6] = 0.0
-        f_ga[r6] = 0.0
-        for j in range(10):
-            f_pa[r6] += abs(a_pt[r6, j]) * am[j]
-            f_ga[r6] += abs(a_gt[r6, j]) * am[j]
+            x1 += abs(a_p[r6, j]) * am[j]
+            x2 += abs(a_g[r6, j]) * am[j]
+        f_pa[r6] = x1
+        f_ga[r6] = x2
     for d in range(nd):
         i = idx[d]
         for j in range(10):
@@ -296,14 +289,14 @@ def _body_rows(bi: int, s: int, nd: int, idx: IntArray, sx: FloatArray, dx: Floa
             x2 = 0.0
             x3 = 0.0
             for c in range(6):
-                x1 += sx[d, c] * a_pt[c, j]
-                x2 += sx[d, c] * a_gt[c, j]
-                x3 += dx[d, c] * a_pt[c, j]
+                x1 += sl[d, c] * a_p[c, j]
+                x2 += sl[d, c] * a_g[c, j]
+                x3 += dl[d, c] * a_p[c, j]
             p_ys[bi, i * 10 + j, s] = x1
             b_ys[bi, i * 10 + j, s] = x2 - x3
         for c in range(6):
-            sa6[c] = abs(sx[d, c])
-            av6[c] = abs(dx[d, c])
+            sa6[c] = abs(sl[d, c])
+            av6[c] = abs(dl[d, c])
         p_abs[i, s] += _dot6(sa6, f_pa)
         b_abs[i, s] += _dot6(sa6, f_ga) + _dot6(av6, f_pa)
 
@@ -339,11 +332,12 @@ def _rows_kernel(
     z3 = np.zeros(3)
     w3 = np.empty((5, 3))            # 3-vector scratch
     tp, t1, t2, t3, e3 = w3[0], w3[1], w3[2], w3[3], w3[4]
-    w6 = np.empty((12, 6))           # 6-vector scratch
+    w6 = np.empty((14, 6))           # 6-vector scratch
     vk, vl, f_p, f_g, f_pa, f_ga = w6[0], w6[1], w6[2], w6[3], w6[4], w6[5]
     zc, sa6, cr, fz, fv, av6 = w6[6], w6[7], w6[8], w6[9], w6[10], w6[11]
-    a4 = np.empty((4, 6, 10))        # momentum / gravity matrices, joint and link frame
-    a_p, a_g, a_pt, a_gt = a4[0], a4[1], a4[2], a4[3]
+    gk6, gl = w6[12], w6[13]         # gravity acceleration (0, g), joint and link frame
+    a2 = np.empty((2, 6, 10))        # momentum / gravity matrices (link frame)
+    a_p, a_g = a2[0], a2[1]
     any_eps = bool(np.any(eps > 0))
     has_unc = np.zeros(n, dtype=np.bool_)
     has_unc[b_joint] = True
@@ -362,31 +356,32 @@ def _rows_kernel(
                 continue
             nd = _ancestor_axes(k, anc, depth, axis, prism, rr, pp, w, v, sx, dx, idx, tr,
                                 tr2, tp, t1, t2, t3)
-            # momentum and gravity-force matrices of a body of joint k (joint frame)
-            _body_matrix(z3, z3, w[k], v[k], a_p, e3)
-            _body_matrix(z3, z3, z3, g[k], a_g, e3)
             for a in range(3):
                 vk[a] = w[k, a]
                 vk[3 + a] = v[k, a]
+                gk6[a] = 0.0
+                gk6[3 + a] = g[k, a]
             if certain[k] != 0:
-                _certain_rows(k, s, nd, idx, sx, dx, a_p, a_g, rest_pi, abs_pi, f_p, f_g,
-                              f_pa, f_ga, sa6, av6, p_rest, b_rest, p_abs, b_abs)
+                _certain_rows(k, s, nd, idx, sx, dx, vk, g[k], rest_pi, abs_pi, f_p, f_g,
+                              f_pa, f_ga, sa6, av6, io, sv, z3, p_rest, b_rest, p_abs, b_abs)
                 if any_eps:
                     _errors(nd, sx, dx, idx, eps, vk, abs_pi[k], meps, beps, s, zc, sa6,
                             cr, fz, fv, av6, io, sv, z3)
             for bi in range(nb):
                 if b_joint[bi] != k:
                     continue
-                tm = b_tmat[bi]
+                # everything in the body's link frame L (b_rot, b_pos: L in frame k)
+                for d in range(nd):
+                    _to_frame(b_rot[bi], b_pos[bi], sx[d], sl[d], t1, t2, t3)
+                    _to_frame(b_rot[bi], b_pos[bi], dx[d], dl[d], t1, t2, t3)
+                _to_frame(b_rot[bi], b_pos[bi], vk, vl, t1, t2, t3)
+                _to_frame(b_rot[bi], b_pos[bi], gk6, gl, t1, t2, t3)
+                _body_matrix(z3, z3, vl[0:3], vl[3:6], a_p, e3)
+                _body_matrix(z3, z3, z3, gl[3:6], a_g, e3)
                 am = b_absmax[bi]
-                _body_rows(bi, s, nd, idx, sx, dx, a_p, a_g, tm, am, a_pt, a_gt, f_pa, f_ga,
-                           sa6, av6, p_ys, b_ys, p_abs, b_abs)
+                _body_rows(bi, s, nd, idx, sl, dl, a_p, a_g, am, f_pa, f_ga, sa6, av6,
+                           p_ys, b_ys, p_abs, b_abs)
                 if any_eps:
-                    # the axes in the body's link frame L (b_rot: L in frame k)
-                    for d in range(nd):
-                        _to_frame(b_rot[bi], b_pos[bi], sx[d], sl[d], t1, t2, t3)
-                        _to_frame(b_rot[bi], b_pos[bi], dx[d], dl[d], t1, t2, t3)
-                    _to_frame(b_rot[bi], b_pos[bi], vk, vl, t1, t2, t3)
                     _errors(nd, sl, dl, idx, eps, vl, am, meps, beps, s, zc, sa6, cr, fz,
                             fv, av6, io, sv, z3)
 

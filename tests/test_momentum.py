@@ -427,7 +427,7 @@ def test_friction_offset_and_velocity_error_beyond_the_band(tmp_path: Path,
 def test_filter_layouts_agree_across_blocks(spec: FilterSpec) -> None:
     """The envelope filters channel-major (C, T) blocks: the same values as (T, C), and a
     stream cut into blocks (state carried) equals the whole stream filtered at once."""
-    x = np.random.default_rng(4).normal(size=(300, 5))
+    x = np.random.default_rng(4).normal(size=(300, 13))    # 13: a full and a part lane group
     filt = RecursiveFilter(spec, 500.0)
     whole, _ = filt.apply(x, None)
     parts, state = [], None

@@ -34,8 +34,10 @@ Guaranteed terms besides the parameters:
   :func:`iacli.dynamics.momentum_kernel.rows`: ``meps``, ``beps``);
 * rounding: rows computed in floating point get ``gamma_K`` times their magnitude bounds
   (the momentum rows through the same ``c`` kernel), the recursive filters
-  :data:`FILTER_MARGIN` times ``sum |h|`` times the running maximum of their inputs, the
-  truncated FIR kernels their tail mass.
+  :data:`FILTER_MARGIN` times ``sum |h|`` times the running maximum of their inputs (the
+  radii too: through ``|h|`` they run the filter's own recursion when ``h >= 0``), the
+  truncated FIR kernels (``|Dh|``, and ``|h|`` of a filter that changes sign) their tail
+  mass.
 
 Arrays: (T, n) in configured joint order, the signal unit (N·m, or A with
 ``detection.signal: current``), unless stated otherwise.
@@ -52,6 +54,7 @@ from numpy.typing import NDArray
 
 from iacli.config import FilterSpec
 from iacli.detection.filters import check_cutoff
+from iacli.detection.recursion import sos_filter
 from iacli.dynamics import momentum_kernel as mk
 from iacli.dynamics import terms
 from iacli.dynamics.exact import error_budget_k, pi_absmax
@@ -134,9 +137,10 @@ class RecursiveFilter:
 
         c = x.shape[1 - axis]
         if self.sos is not None:
-            shape = (self.sos.shape[0], 2, c) if axis == 0 else (self.sos.shape[0], c, 2)
-            zi = state if state is not None else np.zeros(shape)
-            y, zf = sosfilt(self.sos, x, axis=axis, zi=zi)
+            if axis == 1:        # the envelope's layout: the compiled recursion
+                return sos_filter(self.sos, x, state)
+            zi = state if state is not None else np.zeros((self.sos.shape[0], 2, c))
+            y, zf = sosfilt(self.sos, x, axis=0, zi=zi)
             return np.asarray(y), np.asarray(zf)
         assert self.fir is not None
         if self.fir.shape[0] == 1:
@@ -414,15 +418,22 @@ class MomentumEnvelope:
         b_err = np.where(step, 0.5 * (cur["beps"] + shifted("beps"))
                          + 0.5 * self.gam * b_abs2, 0.0)
         ones = step[None, :].astype(float)
-        if "habs" not in seg.firs:
-            seg.firs["habs"] = FirStream(self.habs)
+        if "dh" not in seg.firs:
             seg.firs["dh"] = FirStream(self.dh_abs)
-        ha = seg.firs["habs"].push(np.concatenate([f_rad, u2, b_err, ones], axis=0))
+            if not self.filt.nonneg:
+                seg.firs["habs"] = FirStream(self.habs)
+        radii = np.concatenate([f_rad, u2, b_err, ones], axis=0)
+        if self.filt.nonneg:       # |h| = h: the recursion itself (its rounding: rnd)
+            ha, seg.states["abs"] = self.filt.apply(radii, seg.states.get("abs"), axis=1)
+        else:
+            ha = seg.firs["habs"].push(radii)
         rad_f, u2_f, berr_f, s_abs = ha[:n], ha[n:2 * n], ha[2 * n:3 * n], ha[3 * n:]
         u1_f = seg.firs["dh"].push(u1)
         rm_fir = _running_max(f_rad + u2 + b_err + 1.0 + 2.0 * u1, seg, "fir")
         l1 = self.filt.l1
-        tail = 2.0 * TAIL * l1 * rm_fir * (1.0 + np.max(np.abs(jb.disturbance), axis=1)[:, None])
+        # the radii's scale (the [d] radius rides on the filtered step indicator)
+        r_scale = rm_fir * (1.0 + np.max(np.abs(jb.disturbance), axis=1)[:, None])
+        tail = 2.0 * TAIL * l1 * r_scale
 
         up_p, lo_p, nom, mag = self._rigid_bounds(
             parts, y, [starts[f"y{bi}"] for bi in range(len(self.bodies))], n, tt)
@@ -435,7 +446,7 @@ class MomentumEnvelope:
         fm = parts["fric_mid"]
         vel_err = u1_f + u2_f + berr_f
         mag += np.abs(fm) + rad_f + np.abs(d_mid) + d_rad + vel_err
-        rnd = self.gam * mag + FILTER_MARGIN * l1 * rm + tail
+        rnd = self.gam * mag + FILTER_MARGIN * l1 * (rm + r_scale) + tail
         lower = lo_p + fm + d_mid - rad_f - d_rad - vel_err - rnd
         upper = up_p + fm + d_mid + rad_f + d_rad + vel_err + rnd
         nominal = nom + parts["fric_nom"] + d_mid

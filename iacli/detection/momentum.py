@@ -344,6 +344,16 @@ class MomentumEnvelope:
             mag += np.max(np.abs(box), axis=1)[:, None] * np.abs(r)
         return up_p, lo_p, nom, mag
 
+    def _through_habs(self, seg: _Segment, radii: FloatArray) -> FloatArray:
+        """Non-negative radii (C, T) through ``|h|``: the filter's own recursion when
+        ``h >= 0`` (untruncated; its rounding is in ``rnd``), else the truncated FIR."""
+        if self.filt.nonneg:
+            out, seg.states["abs"] = self.filt.apply(radii, seg.states.get("abs"), axis=1)
+            return out
+        if "habs" not in seg.firs:
+            seg.firs["habs"] = FirStream(self.habs)
+        return seg.firs["habs"].push(radii)
+
     def push_rows(self, t: FloatArray, rows: SampleRows) -> MomentumBlock:
         """:meth:`push` from rows computed by :meth:`rows` (``t`` (T,) s)."""
         cur = rows.values
@@ -420,13 +430,7 @@ class MomentumEnvelope:
         ones = step[None, :].astype(float)
         if "dh" not in seg.firs:
             seg.firs["dh"] = FirStream(self.dh_abs)
-            if not self.filt.nonneg:
-                seg.firs["habs"] = FirStream(self.habs)
-        radii = np.concatenate([f_rad, u2, b_err, ones], axis=0)
-        if self.filt.nonneg:       # |h| = h: the recursion itself (its rounding: rnd)
-            ha, seg.states["abs"] = self.filt.apply(radii, seg.states.get("abs"), axis=1)
-        else:
-            ha = seg.firs["habs"].push(radii)
+        ha = self._through_habs(seg, np.concatenate([f_rad, u2, b_err, ones], axis=0))
         rad_f, u2_f, berr_f, s_abs = ha[:n], ha[n:2 * n], ha[2 * n:3 * n], ha[3 * n:]
         u1_f = seg.firs["dh"].push(u1)
         rm_fir = _running_max(f_rad + u2 + b_err + 1.0 + 2.0 * u1, seg, "fir")

@@ -316,18 +316,15 @@ def _rows_kernel(
     n, nb = parent.shape[0], b_joint.shape[0]
     abs_pi = np.abs(rest_pi)
     rr = np.empty((n, 3, 3))
-    pp = np.empty((n, 3))
-    w = np.empty((n, 3))
-    v = np.empty((n, 3))
-    g = np.empty((n, 3))
+    w4 = np.empty((4, n, 3))         # joint origins, velocities (w, v), gravity
+    pp, w, v, g = w4[0], w4[1], w4[2], w4[3]
     sx = np.empty((n, 6))        # ancestor axes in frame k (angular | linear)
     dx = np.empty((n, 6))        # v_i x s_i in frame k
     sl = np.empty((n, 6))        # the same in an uncertain body's link frame
     dl = np.empty((n, 6))
     idx = np.empty(n, dtype=np.int64)
-    tr = np.empty((3, 3))
-    tr2 = np.empty((3, 3))
-    io = np.empty((3, 3))
+    m3 = np.empty((3, 3, 3))
+    tr, tr2, io = m3[0], m3[1], m3[2]
     sv = np.empty((8, 3))
     z3 = np.zeros(3)
     w3 = np.empty((5, 3))            # 3-vector scratch

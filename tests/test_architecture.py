@@ -44,7 +44,6 @@ ALLOWED: dict[str, int] = {
     "iacli/dynamics/exact.py::exact_bounds": 91,
     "iacli/dynamics/exact.py::_interval_qdd": 116,
     "iacli/dynamics/ianea.py::ianea_bounds": 112,
-    "iacli/dynamics/urdf.py::read_urdf": 91,
     "iacli/simulation.py::simulate": 153,
     "iacli/simulation.py::_control_loop": 86,
     "iacli/simulation.py::_self_checks": 96,

@@ -22,9 +22,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from iacli.config import Config, Interval
+from iacli.config import Config, Interval, LinkUncertainty
+from iacli.dynamics import urdf
 from iacli.dynamics.interval import exact_down, exact_up
 from iacli.dynamics.spatial import barycentric_to_pi, six_from_sym, transform_matrix
+from iacli.dynamics.urdf import UrdfInertial
 from iacli.errors import ModelError
 
 log = logging.getLogger(__name__)
@@ -311,6 +313,7 @@ def _bodies(cfg: Config, model: Any, pin: Any) -> list[BodyBox]:
                 log.warning("uncertainty.links.%s: link is fixed to the base; it cannot "
                             "change any joint torque", link)
             continue
+        _check_inertial(cfg, link, inert, lu)
         mass0 = inert.mass if inert is not None else 0.0
         com0 = inert.com if inert is not None else np.zeros(3)
         ic0 = six_from_sym(inert.inertia) if inert is not None else np.zeros(6)
@@ -357,6 +360,31 @@ def _bodies(cfg: Config, model: Any, pin: Any) -> list[BodyBox]:
                            np.array([c.mid for c in p.com]),
                            np.array([iv.clip(0.0) for iv in p.inertia]), uncertain))
     return out
+
+
+def _check_inertial(cfg: Config, link: str, inert: UrdfInertial | None,
+                    lu: LinkUncertainty | None) -> None:
+    """A moving link's ``<inertial>`` that no rigid body has: an error (exit 2) when an
+    uncertainty scales it into the box (a box of impossible bodies), else a warning (the
+    model is the URDF's, as pinocchio takes it; several published URDFs do this)."""
+    mass0 = inert.mass if inert is not None else 0.0
+    if lu is not None and mass0 == 0.0 and lu.mass.hi == 0.0:
+        raise ModelError(f"{cfg.robot.urdf}: uncertainty.links.{link}.mass: the link has no "
+                         "mass in the URDF (no <inertial>), so its box is a body of 0 kg: "
+                         "give the mass in kg, e.g. mass: [0.5, 1.0]")
+    if (lu is not None and lu.inertia_scale is not None and not lu.inertia_scale.is_point
+            and inert is not None and not np.any(inert.inertia)):
+        raise ModelError(f"{cfg.robot.urdf}: uncertainty.links.{link}.inertia: scales an "
+                         "inertia of 0 (the URDF's): give the entries as intervals "
+                         "(ixx: [lo, hi], ...)")
+    why = urdf.inertial_problem(inert) if inert is not None else None
+    if why is None:
+        return
+    if lu is not None and lu.inertia_scale is not None:
+        raise ModelError(f"{cfg.robot.urdf}: link {link!r}: {why}; uncertainty.links."
+                         f"{link}.inertia scales it: fix the URDF's <inertial> or give the "
+                         "inertia entries as intervals")
+    log.warning("%s: link %r: %s (used as given)", cfg.robot.urdf, link, why)
 
 
 def _check_inertias(cfg: Config, model: Any, bodies: list[BodyBox]) -> None:

@@ -4,7 +4,8 @@ pinocchio builds the kinematic and dynamic model; this module reads the same XML
 what pinocchio does not give back in a convenient form (each link's own inertial before
 fixed joints are merged, joint limits and ``<dynamics>``), and validates what iacli
 cannot handle, with clear messages: floating and planar joints, links with two parents
-(loops), several roots. A mimic joint (``<mimic joint= multiplier= offset=>``, e.g. a
+(loops), several roots, a movable joint with a zero axis; :func:`inertial_problem` names
+an ``<inertial>`` no rigid body has. A mimic joint (``<mimic joint= multiplier= offset=>``, e.g. a
 gripper's second finger) follows its leader: it is locked where the leader's lock puts it
 (:func:`lock_mimics`). Meshes are never opened.
 """
@@ -109,6 +110,41 @@ def _attr_float(el: ET.Element | None, key: str, where: str, path: Path) -> floa
     return _floats(el.get(key), 1, f"{where} {key}", path)[0]
 
 
+def _inertial(el: ET.Element, name: str, p: Path) -> UrdfInertial | None:
+    """The ``<inertial>`` of link element ``el`` (``None`` without one), inertia rotated
+    into the link frame."""
+    inertial = el.find("inertial")
+    if inertial is None:
+        return None
+    where = f"link {name!r} inertial"
+    origin = inertial.find("origin")
+    xyz = _floats(origin.get("xyz") if origin is not None else None, 3, f"{where} xyz", p)
+    rpy = _floats(origin.get("rpy") if origin is not None else None, 3, f"{where} rpy", p)
+    mass_el = inertial.find("mass")
+    mass = _attr_float(mass_el, "value", f"{where} mass", p)
+    if mass is None or mass < 0:
+        raise ModelError(f"{p}: {where}: missing or negative <mass value>")
+    it = inertial.find("inertia")
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    vals = {k: (_attr_float(it, k, where, p) or 0.0) for k in keys}
+    ic = np.array([
+        [vals["ixx"], vals["ixy"], vals["ixz"]],
+        [vals["ixy"], vals["iyy"], vals["iyz"]],
+        [vals["ixz"], vals["iyz"], vals["izz"]],
+    ])
+    rot = rpy_matrix(*rpy)
+    return UrdfInertial(mass, np.array(xyz), rot @ ic @ rot.T)
+
+
+def _check_axis(el: ET.Element, name: str, jtype: str, p: Path) -> None:
+    """A movable joint's ``<axis xyz>`` (default ``1 0 0``) is not zero."""
+    axis_el = el.find("axis")
+    if (jtype in MOVABLE and axis_el is not None and axis_el.get("xyz") is not None
+            and not any(_floats(axis_el.get("xyz"), 3, f"joint {name!r} axis", p))):
+        raise ModelError(f"{p}: joint {name!r}: <axis xyz=\"0 0 0\">: a movable joint "
+                         "needs a non-zero axis")
+
+
 def read_urdf(path: str | Path) -> UrdfInfo:
     """Parse and validate a URDF file; raise :class:`ModelError` with a one-line reason."""
     p = Path(path)
@@ -129,28 +165,7 @@ def read_urdf(path: str | Path) -> UrdfInfo:
             raise ModelError(f"{p}: a <link> has no name")
         if name in links:
             raise ModelError(f"{p}: link {name!r} is defined twice")
-        inertial = el.find("inertial")
-        if inertial is None:
-            links[name] = None
-            continue
-        where = f"link {name!r} inertial"
-        origin = inertial.find("origin")
-        xyz = _floats(origin.get("xyz") if origin is not None else None, 3, f"{where} xyz", p)
-        rpy = _floats(origin.get("rpy") if origin is not None else None, 3, f"{where} rpy", p)
-        mass_el = inertial.find("mass")
-        mass = _attr_float(mass_el, "value", f"{where} mass", p)
-        if mass is None or mass < 0:
-            raise ModelError(f"{p}: {where}: missing or negative <mass value>")
-        it = inertial.find("inertia")
-        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
-        vals = {k: (_attr_float(it, k, where, p) or 0.0) for k in keys}
-        ic = np.array([
-            [vals["ixx"], vals["ixy"], vals["ixz"]],
-            [vals["ixy"], vals["iyy"], vals["iyz"]],
-            [vals["ixz"], vals["iyz"], vals["izz"]],
-        ])
-        rot = rpy_matrix(*rpy)
-        links[name] = UrdfInertial(mass, np.array(xyz), rot @ ic @ rot.T)
+        links[name] = _inertial(el, name, p)
 
     joints: dict[str, UrdfJoint] = {}
     parent_of: dict[str, str] = {}
@@ -169,6 +184,7 @@ def read_urdf(path: str | Path) -> UrdfInfo:
         if jtype not in SUPPORTED:
             raise ModelError(f"{p}: joint {name!r} has unsupported type {jtype!r}")
         mimic = _mimic(el, name, p)
+        _check_axis(el, name, jtype, p)
         par = el.find("parent")
         chi = el.find("child")
         parent = par.get("link") if par is not None else None
@@ -200,6 +216,31 @@ def read_urdf(path: str | Path) -> UrdfInfo:
     roots = _check_tree(links, joints, parent_of, p)
     return UrdfInfo(path=p, name=root_el.get("name", ""), root=roots[0], links=links,
                     joints=joints)
+
+
+INERTIA_TOL = 1e-6
+"""Relative tolerance of :func:`inertial_problem` (URDFs print rounded moments), with an
+absolute floor of 1e-12 kg·m^2 (a point mass written with round-off)."""
+
+
+def inertial_problem(inert: UrdfInertial) -> str | None:
+    """Why no rigid body has this ``<inertial>``, or ``None``: a negative diagonal entry,
+    an inertia about the COM that is not positive semi-definite, or principal moments
+    that break the triangle inequality (``I1 + I2 >= I3``)."""
+    ic = inert.inertia
+    lam = np.linalg.eigvalsh(ic)
+    tol = INERTIA_TOL * float(np.max(np.abs(lam))) + 1e-12
+    moments = ", ".join(f"{v:.6g}" for v in lam)
+    for k, key in enumerate(("ixx", "iyy", "izz")):
+        if ic[k, k] < -tol:
+            return f"{key} = {ic[k, k]:.6g} kg·m^2 is negative (link frame)"
+    if lam[0] < -tol:
+        return (f"its inertia about the COM is not positive semi-definite (principal "
+                f"moments {moments} kg·m^2)")
+    if lam[0] + lam[1] < lam[2] - tol:
+        return (f"its principal moments {moments} kg·m^2 break the triangle inequality "
+                "(I1 + I2 >= I3)")
+    return None
 
 
 XACRO_NS = "http://wiki.ros.org/xacro"

@@ -39,6 +39,32 @@ def _star_model(tmp: Path) -> RobotModel:
     return build_model(load_config(write_config(tmp, data, "star.yaml")))
 
 
+def _flange_model(tmp: Path) -> RobotModel:
+    """A payload with its COM at the origin of a fixed link that lies on the last joint's
+    axis (a tool flange): moving the axes into that link frame cancels, the rounding
+    bound must come from the terms (review of the link-frame rows)."""
+    rs = np.random.default_rng(1)
+    a = rs.normal(size=3)
+    a /= np.linalg.norm(a)
+    p = rs.uniform(0.1, 0.5) * a
+
+    def f(v: np.ndarray) -> str:
+        return " ".join(f"{x:.17g}" for x in v)
+
+    lim = '<limit lower="-3" upper="3" effort="1" velocity="1"/>'
+    (tmp / "f.urdf").write_text(f"""<?xml version="1.0"?>
+<robot name="r"><link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/>
+<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+<axis xyz="0 1 0"/>{lim}</joint>
+<joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
+<origin xyz="0.3 0 0.1" rpy="0.2 -0.4 0.7"/><axis xyz="{f(a)}"/>{lim}</joint>
+<joint name="j3" type="fixed"><parent link="l2"/><child link="l3"/>
+<origin xyz="{f(p)}" rpy="0.3 1.1 -0.5"/></joint></robot>""")
+    data = {"robot": {"urdf": str(tmp / "f.urdf")},
+            "uncertainty": {"payload": {"name": "pl", "link": "l3", "mass": [1.0, 2.0]}}}
+    return build_model(load_config(write_config(tmp, data, "flange.yaml")))
+
+
 @pytest.fixture(params=["chain", "prismatic", "star"])
 def model(request: pytest.FixtureRequest, tmp_path: Path) -> RobotModel:
     if request.param == "chain":
@@ -57,6 +83,10 @@ def _motion(model: RobotModel, t: int, seed: int) -> tuple[np.ndarray, np.ndarra
     return rng.uniform(-3, 3, (model.n, t)), rng.uniform(-2, 2, (model.n, t))
 
 
+def test_flange_magnitudes_cover_the_terms(tmp_path: Path) -> None:
+    test_rows_equal_the_numpy_reference(_flange_model(tmp_path))
+
+
 def test_rows_equal_the_numpy_reference(model: RobotModel) -> None:
     q, qd = _motion(model, 40, 1)
     eps = np.linspace(0.01, 0.05, model.n)
@@ -70,11 +100,13 @@ def test_rows_equal_the_numpy_reference(model: RobotModel) -> None:
     close(k["b_rest"], r.b_rest)
     # magnitude bounds (the rounding margins' scale) of two evaluation orders of the same
     # values (the kernel: the certain bodies' body force I v and its absolute twin, the
-    # link-frame matrices of moved axes; numpy: A(v) pi): bounds, and of the same size
+    # link-frame rows with the absolute twins of the moves; numpy: A(v) pi in the joint
+    # frame, whose terms bound its rounding): never below numpy's (the flange, where the
+    # moved axes cancel, is the case that matters), and not absurdly above
     for key, val in (("p_abs", k["p_rest"]), ("b_abs", k["b_rest"])):
         assert np.all(k[key] >= np.abs(val))
         ratio = k[key] / getattr(r, key)
-        assert ratio.min() > 0.9 and ratio.max() < 1.1, (key, ratio.min(), ratio.max())
+        assert ratio.min() > 0.9 and ratio.max() < 100.0, (key, ratio.min(), ratio.max())
     for bi in range(len(model.uncertain_bodies)):
         close(k["p_ys"][bi], r.p_ys[bi].reshape(model.n * 10, -1))
         close(k["b_ys"][bi], r.b_ys[bi].reshape(model.n * 10, -1))

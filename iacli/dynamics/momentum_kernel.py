@@ -96,6 +96,27 @@ def _to_frame(rot: FloatArray, pos: FloatArray, a: FloatArray, out: FloatArray,
 
 
 @kn._inline
+def _to_frame_abs(rot_abs: FloatArray, pos_abs: FloatArray, a: FloatArray, out: FloatArray,
+                  t1: FloatArray, t2: FloatArray, t3: FloatArray) -> None:
+    """The absolute twin of :func:`_to_frame` (``rot_abs = |R|``, ``pos_abs = |pos|``):
+    ``(|R|^T |a_w|, |R|^T (|a_v| + |a_w| x |pos|))``, a componentwise bound on the moved
+    vector *and* on the terms summed into it (the moved sum can cancel, e.g. for a frame
+    whose origin lies on the axis moved: a rounding bound needs the terms)."""
+    for c in range(3):
+        t3[c] = abs(a[c])
+        t2[c] = abs(a[3 + c])
+    kn._cross_abs(t3, pos_abs, t1)
+    for c in range(3):
+        t2[c] = t2[c] + t1[c]
+    _rot_t(rot_abs, t3, t1)
+    for c in range(3):
+        out[c] = t1[c]
+    _rot_t(rot_abs, t2, t1)
+    for c in range(3):
+        out[3 + c] = t1[c]
+
+
+@kn._inline
 def _move_up(m6: FloatArray, d: int, tr: FloatArray, tp: FloatArray, t1: FloatArray,
              t2: FloatArray, t3: FloatArray) -> None:
     """Row ``d`` of ``m6`` (a motion vector at the origin of frame ``i``, in i) -> at the
@@ -265,21 +286,23 @@ def _certain_rows(k: int, s: int, nd: int, idx: IntArray, sx: FloatArray, dx: Fl
 
 @kn._inline
 def _body_rows(bi: int, s: int, nd: int, idx: IntArray, sl: FloatArray, dl: FloatArray,
-               a_p: FloatArray, a_g: FloatArray, am: FloatArray, f_pa: FloatArray,
-               f_ga: FloatArray, sa6: FloatArray, av6: FloatArray, p_ys: FloatArray,
-               b_ys: FloatArray, p_abs: FloatArray, b_abs: FloatArray) -> None:
+               sla: FloatArray, dla: FloatArray, a4: FloatArray, am: FloatArray,
+               f_pa: FloatArray, f_ga: FloatArray, p_ys: FloatArray, b_ys: FloatArray,
+               p_abs: FloatArray, b_abs: FloatArray) -> None:
     """Uncertain body ``bi``: its link-frame regressor rows and magnitude bounds at sample
     ``s``, from everything moved into its link frame L: the ancestors' axes ``sl`` and
-    ``dl`` (depth, 6), the momentum and gravity-force matrices ``a_p``, ``a_g`` (6, 10) of
-    the body's velocity and gravity acceleration in L (``I_k(T pi) v_k = X* I_L(pi) X v_k``,
-    so ``s^T A(v_k) T = (X s)^T A(X v_k)``: no parameter map per sample); ``am`` its
-    link-frame parameter bounds."""
+    ``dl`` (depth, 6), the momentum and gravity-force matrices ``a4[0]``, ``a4[1]`` (6, 10)
+    of the body's velocity and gravity acceleration in L (``I_k(T pi) v_k = X* I_L(pi) X
+    v_k``, so ``s^T A(v_k) T = (X s)^T A(X v_k)``: no parameter map per sample); ``am`` its
+    link-frame parameter bounds. The magnitude bounds use the absolute twins of the moves
+    (``sla``, ``dla``, and ``a4[2]``, ``a4[3]`` the matrices of the moved magnitudes)."""
+    a_p, a_g, a_pa, a_ga = a4[0], a4[1], a4[2], a4[3]
     for r6 in range(6):
         x1 = 0.0
         x2 = 0.0
         for j in range(10):
-            x1 += abs(a_p[r6, j]) * am[j]
-            x2 += abs(a_g[r6, j]) * am[j]
+            x1 += abs(a_pa[r6, j]) * am[j]
+            x2 += abs(a_ga[r6, j]) * am[j]
         f_pa[r6] = x1
         f_ga[r6] = x2
     for d in range(nd):
@@ -294,11 +317,28 @@ def _body_rows(bi: int, s: int, nd: int, idx: IntArray, sl: FloatArray, dl: Floa
                 x3 += dl[d, c] * a_p[c, j]
             p_ys[bi, i * 10 + j, s] = x1
             b_ys[bi, i * 10 + j, s] = x2 - x3
-        for c in range(6):
-            sa6[c] = abs(sl[d, c])
-            av6[c] = abs(dl[d, c])
-        p_abs[i, s] += _dot6(sa6, f_pa)
-        b_abs[i, s] += _dot6(sa6, f_ga) + _dot6(av6, f_pa)
+        p_abs[i, s] += _dot6(sla[d], f_pa)
+        b_abs[i, s] += _dot6(sla[d], f_ga) + _dot6(dla[d], f_pa)
+
+
+@kn._inline
+def _link_frame_moves(nd: int, sx: FloatArray, dx: FloatArray, rot: FloatArray,
+                      pos: FloatArray, rot_abs: FloatArray, pos_abs: FloatArray,
+                      sl4: FloatArray, w6: FloatArray, w3: FloatArray) -> None:
+    """The ancestors' axes ``sx``, ``dx`` (depth, 6), the velocity ``w6[0]`` and the
+    gravity acceleration ``w6[12]`` moved into an uncertain body's link frame (``rot``,
+    ``pos``: L in frame k) into ``sl4[0]``, ``sl4[1]``, ``w6[1]``, ``w6[13]``, and their
+    absolute twins into ``sl4[2]``, ``sl4[3]``, ``w6[14]``, ``w6[15]``."""
+    t1, t2, t3 = w3[1], w3[2], w3[3]
+    for d in range(nd):
+        _to_frame(rot, pos, sx[d], sl4[0, d], t1, t2, t3)
+        _to_frame(rot, pos, dx[d], sl4[1, d], t1, t2, t3)
+        _to_frame_abs(rot_abs, pos_abs, sx[d], sl4[2, d], t1, t2, t3)
+        _to_frame_abs(rot_abs, pos_abs, dx[d], sl4[3, d], t1, t2, t3)
+    _to_frame(rot, pos, w6[0], w6[1], t1, t2, t3)
+    _to_frame(rot, pos, w6[12], w6[13], t1, t2, t3)
+    _to_frame_abs(rot_abs, pos_abs, w6[0], w6[14], t1, t2, t3)
+    _to_frame_abs(rot_abs, pos_abs, w6[12], w6[15], t1, t2, t3)
 
 
 @_jit
@@ -320,8 +360,8 @@ def _rows_kernel(
     pp, w, v, g = w4[0], w4[1], w4[2], w4[3]
     sx = np.empty((n, 6))        # ancestor axes in frame k (angular | linear)
     dx = np.empty((n, 6))        # v_i x s_i in frame k
-    sl = np.empty((n, 6))        # the same in an uncertain body's link frame
-    dl = np.empty((n, 6))
+    sl4 = np.empty((4, n, 6))    # the same in an uncertain body's link frame, and their
+    sl, dl, sla, dla = sl4[0], sl4[1], sl4[2], sl4[3]       # magnitude twins
     idx = np.empty(n, dtype=np.int64)
     m3 = np.empty((3, 3, 3))
     tr, tr2, io = m3[0], m3[1], m3[2]
@@ -329,12 +369,12 @@ def _rows_kernel(
     z3 = np.zeros(3)
     w3 = np.empty((5, 3))            # 3-vector scratch
     tp, t1, t2, t3, e3 = w3[0], w3[1], w3[2], w3[3], w3[4]
-    w6 = np.empty((14, 6))           # 6-vector scratch
+    w6 = np.empty((16, 6))           # 6-vector scratch
     vk, vl, f_p, f_g, f_pa, f_ga = w6[0], w6[1], w6[2], w6[3], w6[4], w6[5]
     zc, sa6, cr, fz, fv, av6 = w6[6], w6[7], w6[8], w6[9], w6[10], w6[11]
-    gk6, gl = w6[12], w6[13]         # gravity acceleration (0, g), joint and link frame
-    a2 = np.empty((2, 6, 10))        # momentum / gravity matrices (link frame)
-    a_p, a_g = a2[0], a2[1]
+    gk6, gl, vla, gla = w6[12], w6[13], w6[14], w6[15]  # gravity acc. (0, g); twins
+    a4 = np.empty((4, 6, 10))        # momentum / gravity matrices (link frame), twins'
+    b_rot_abs, b_pos_abs = np.abs(b_rot), np.abs(b_pos)
     any_eps = bool(np.any(eps > 0))
     has_unc = np.zeros(n, dtype=np.bool_)
     has_unc[b_joint] = True
@@ -368,18 +408,16 @@ def _rows_kernel(
                 if b_joint[bi] != k:
                     continue
                 # everything in the body's link frame L (b_rot, b_pos: L in frame k)
-                for d in range(nd):
-                    _to_frame(b_rot[bi], b_pos[bi], sx[d], sl[d], t1, t2, t3)
-                    _to_frame(b_rot[bi], b_pos[bi], dx[d], dl[d], t1, t2, t3)
-                _to_frame(b_rot[bi], b_pos[bi], vk, vl, t1, t2, t3)
-                _to_frame(b_rot[bi], b_pos[bi], gk6, gl, t1, t2, t3)
-                _body_matrix(z3, z3, vl[0:3], vl[3:6], a_p, e3)
-                _body_matrix(z3, z3, z3, gl[3:6], a_g, e3)
-                am = b_absmax[bi]
-                _body_rows(bi, s, nd, idx, sl, dl, a_p, a_g, am, f_pa, f_ga, sa6, av6,
+                _link_frame_moves(nd, sx, dx, b_rot[bi], b_pos[bi], b_rot_abs[bi],
+                                  b_pos_abs[bi], sl4, w6, w3)
+                _body_matrix(z3, z3, vl[0:3], vl[3:6], a4[0], e3)
+                _body_matrix(z3, z3, z3, gl[3:6], a4[1], e3)
+                _body_matrix(z3, z3, vla[0:3], vla[3:6], a4[2], e3)
+                _body_matrix(z3, z3, z3, gla[3:6], a4[3], e3)
+                _body_rows(bi, s, nd, idx, sl, dl, sla, dla, a4, b_absmax[bi], f_pa, f_ga,
                            p_ys, b_ys, p_abs, b_abs)
                 if any_eps:
-                    _errors(nd, sl, dl, idx, eps, vl, am, meps, beps, s, zc, sa6, cr, fz,
+                    _errors(nd, sl, dl, idx, eps, vl, b_absmax[bi], meps, beps, s, zc, sa6, cr, fz,
                             fv, av6, io, sv, z3)
 
 

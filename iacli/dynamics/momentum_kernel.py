@@ -5,9 +5,13 @@ module runs the same recursion one sample at a time in compiled loops (the numpy
 spends most of its time on (3, T) temporaries):
 
 * :func:`rows` -- the regressor rows of ``p = M(q) qd`` and ``beta = g - C^T qd`` and their
-  magnitude bounds, as :func:`iacli.dynamics.momentum.momentum_rows` (same formulas, same
-  operations per term: agreement to rounding, tests/test_momentum_kernel.py), and the two
-  velocity-error bounds of the detector:
+  magnitude bounds, as :func:`iacli.dynamics.momentum.momentum_rows` (agreement to
+  rounding, tests/test_momentum_kernel.py): a certain body's rows from its body force
+  ``I v`` (and ``I g``), an uncertain body's from the ancestors' axes, velocity and gravity
+  moved into its link frame (``s^T A(v_k) T = (X s)^T A(X v_k)``: no 10x10 parameter map
+  per sample), the magnitude bounds from the absolute twins of those computations (a moved
+  sum can cancel; the bound must cover its terms); and the two velocity-error bounds of the
+  detector:
 
   - ``meps`` (n, T): a bound on ``|M(q) e|`` over the box and ``|e| <= eps``,
     ``sum_c |M_rc| eps_c <= sum_bodies |s_r|^T |I_b| z_b`` with ``z_b = sum_c |s_c| eps_c``,

@@ -52,7 +52,8 @@ def test_inertial_problem_rules() -> None:
     assert inertial_problem(ine([[1, 0, 0], [0, 1, 0], [0, 0, 2]])) is None     # a thin disc
     assert inertial_problem(ine([[0, 0, 0], [0, 0, 0], [0, 0, 0]])) is None     # point mass
     assert inertial_problem(ine([[1e-30, 0, 0], [0, 0, 0], [0, 0, -1e-30]])) is None
-    assert "ixx" in str(inertial_problem(ine([[-1, 0, 0], [0, 1, 0], [0, 0, 1]])))
+    assert "positive semi-definite" in str(
+        inertial_problem(ine([[-1, 0, 0], [0, 1, 0], [0, 0, 1]])))      # a negative ixx
     assert "positive semi-definite" in str(
         inertial_problem(ine([[1, 2, 0], [2, 1, 0], [0, 0, 1]])))
     assert "triangle" in str(inertial_problem(ine([[1, 0, 0], [0, 1, 0], [0, 0, 2.1]])))
@@ -62,7 +63,7 @@ def test_inertial_problem_rules() -> None:
 
 @pytest.mark.parametrize("new, needle", [
     ('<inertia ixx="-0.00186" ixy="0" ixz="0" iyy="0.00176" iyz="0" izz="0.00063"/>',
-     "ixx = -0.00186"),
+     "not positive semi-definite"),
     ('<inertia ixx="0.00186" ixy="0.003" ixz="0" iyy="0.00176" iyz="0" izz="0.00063"/>',
      "not positive semi-definite"),
     ('<inertia ixx="0.00186" ixy="0" ixz="0" iyy="0.00176" iyz="0" izz="0.00463"/>',
@@ -91,14 +92,30 @@ def test_impossible_inertia_of_a_certain_link_warns_and_is_used(
     assert np.all(env.lower <= env.upper)
 
 
-def test_zero_axis_is_exit_2(tmp_path: Path) -> None:
+@pytest.mark.parametrize("axis", ["0 0 0", "0 0 1e-200"])
+def test_zero_axis_is_exit_2(tmp_path: Path, axis: str) -> None:
     text = URDF.read_text()
     first = text.index('<axis xyz="0 0 1"/>')
-    (tmp_path / "robot.urdf").write_text(text[:first] + '<axis xyz="0 0 0"/>'
+    (tmp_path / "robot.urdf").write_text(text[:first] + f'<axis xyz="{axis}"/>'
                                          + text[first + len('<axis xyz="0 0 1"/>'):])
     data = base_config()
     data["robot"]["urdf"] = str(tmp_path / "robot.urdf")
     _exit2(write_config(tmp_path, data), "joint 'arm_1_joint'", "non-zero axis")
+
+
+def test_impossible_inertia_not_scaled_by_the_box_warns(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """An uncertainty entry without an inertia scale (mass only: the inertia is the
+    URDF's, a point scale of 1) keeps the URDF body: a warning, not an error."""
+    bad = ('<inertia ixx="0.01531" ixy="0" ixz="0" iyy="0.00973" iyz="0" '
+           'izz="0.03158"/>')
+    data = base_config()
+    data["uncertainty"]["links"]["arm_3_link"] = {"mass": [3.5, 4.0]}
+    cfg = load_config(_setup(tmp_path, ARM3, bad, data))
+    with caplog.at_level(logging.WARNING):
+        build_model(cfg)
+    assert any("arm_3_link" in r.getMessage() and "used as given" in r.getMessage()
+               for r in caplog.records)
 
 
 def test_mass_scale_of_a_link_without_inertial_is_exit_2(tmp_path: Path) -> None:
@@ -111,7 +128,12 @@ def test_mass_scale_of_a_link_without_inertial_is_exit_2(tmp_path: Path) -> None
     data["robot"]["urdf"] = str(tmp_path / "robot.urdf")
     data["uncertainty"]["links"]["arm_6_link"] = {"mass": {"scale": [0.8, 1.2]},
                                                   "com": {"z": [0.0, 0.04]}}
-    _exit2(write_config(tmp_path, data), "uncertainty.links.arm_6_link.mass", "0 kg")
+    _exit2(write_config(tmp_path, data), "uncertainty.links.arm_6_link:", "0 kg")
+    # an inertia scale of the missing inertial is a scale of 0
+    data["uncertainty"]["links"]["arm_6_link"] = {"mass": [0.5, 1.0],
+                                                  "inertia": {"scale": [0.8, 1.2]}}
+    _exit2(write_config(tmp_path, data), "uncertainty.links.arm_6_link.inertia",
+           "inertia of 0")
     # an absolute mass on the same link is a body of its own: accepted
     data["uncertainty"]["links"]["arm_6_link"] = {"mass": [0.5, 1.0],
                                                   "com": {"z": [0.0, 0.04]}}

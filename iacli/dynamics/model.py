@@ -369,18 +369,20 @@ def _check_inertial(cfg: Config, link: str, inert: UrdfInertial | None,
     model is the URDF's, as pinocchio takes it; several published URDFs do this)."""
     mass0 = inert.mass if inert is not None else 0.0
     if lu is not None and mass0 == 0.0 and lu.mass.hi == 0.0:
-        raise ModelError(f"{cfg.robot.urdf}: uncertainty.links.{link}.mass: the link has no "
-                         "mass in the URDF (no <inertial>), so its box is a body of 0 kg: "
-                         "give the mass in kg, e.g. mass: [0.5, 1.0]")
-    if (lu is not None and lu.inertia_scale is not None and not lu.inertia_scale.is_point
-            and inert is not None and not np.any(inert.inertia)):
+        raise ModelError(f"{cfg.robot.urdf}: uncertainty.links.{link}: a body of 0 kg (the "
+                         "URDF link has mass 0 and the box gives none), so its COM and "
+                         "inertia boxes change no torque: give mass in kg, e.g. mass: [0.5, "
+                         "1.0]")
+    scaled = (lu is not None and lu.inertia_scale is not None
+              and not lu.inertia_scale.is_point)
+    if scaled and (inert is None or not np.any(inert.inertia)):
         raise ModelError(f"{cfg.robot.urdf}: uncertainty.links.{link}.inertia: scales an "
                          "inertia of 0 (the URDF's): give the entries as intervals "
                          "(ixx: [lo, hi], ...)")
     why = urdf.inertial_problem(inert) if inert is not None else None
     if why is None:
         return
-    if lu is not None and lu.inertia_scale is not None:
+    if scaled:
         raise ModelError(f"{cfg.robot.urdf}: link {link!r}: {why}; uncertainty.links."
                          f"{link}.inertia scales it: fix the URDF's <inertial> or give the "
                          "inertia entries as intervals")

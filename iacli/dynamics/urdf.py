@@ -137,12 +137,15 @@ def _inertial(el: ET.Element, name: str, p: Path) -> UrdfInertial | None:
 
 
 def _check_axis(el: ET.Element, name: str, jtype: str, p: Path) -> None:
-    """A movable joint's ``<axis xyz>`` (default ``1 0 0``) is not zero."""
+    """A movable joint's ``<axis xyz>`` (default ``1 0 0``) is not zero (norm >= 1e-9:
+    pinocchio normalises the axis, a tinier one underflows)."""
     axis_el = el.find("axis")
-    if (jtype in MOVABLE and axis_el is not None and axis_el.get("xyz") is not None
-            and not any(_floats(axis_el.get("xyz"), 3, f"joint {name!r} axis", p))):
-        raise ModelError(f"{p}: joint {name!r}: <axis xyz=\"0 0 0\">: a movable joint "
-                         "needs a non-zero axis")
+    if jtype not in MOVABLE or axis_el is None or axis_el.get("xyz") is None:
+        return
+    xyz = _floats(axis_el.get("xyz"), 3, f"joint {name!r} axis", p)
+    if math.sqrt(sum(v * v for v in xyz)) < 1e-9:
+        raise ModelError(f"{p}: joint {name!r}: <axis xyz=\"{axis_el.get('xyz')}\">: a "
+                         "movable joint needs a non-zero axis")
 
 
 def read_urdf(path: str | Path) -> UrdfInfo:
@@ -224,17 +227,14 @@ absolute floor of 1e-12 kg·m^2 (a point mass written with round-off)."""
 
 
 def inertial_problem(inert: UrdfInertial) -> str | None:
-    """Why no rigid body has this ``<inertial>``, or ``None``: a negative diagonal entry,
-    an inertia about the COM that is not positive semi-definite, or principal moments
-    that break the triangle inequality (``I1 + I2 >= I3``)."""
+    """Why no rigid body has this ``<inertial>``, or ``None``: an inertia about the COM
+    that is not positive semi-definite (a negative ``ixx`` among others), or principal
+    moments that break the triangle inequality (``I1 + I2 >= I3``)."""
     ic = inert.inertia
     lam = np.linalg.eigvalsh(ic)
     tol = INERTIA_TOL * float(np.max(np.abs(lam))) + 1e-12
     moments = ", ".join(f"{v:.6g}" for v in lam)
-    for k, key in enumerate(("ixx", "iyy", "izz")):
-        if ic[k, k] < -tol:
-            return f"{key} = {ic[k, k]:.6g} kg·m^2 is negative (link frame)"
-    if lam[0] < -tol:
+    if lam[0] < -tol:    # also any negative ixx, iyy, izz
         return (f"its inertia about the COM is not positive semi-definite (principal "
                 f"moments {moments} kg·m^2)")
     if lam[0] + lam[1] < lam[2] - tol:

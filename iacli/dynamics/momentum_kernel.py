@@ -290,25 +290,16 @@ def _certain_rows(k: int, s: int, nd: int, idx: IntArray, sx: FloatArray, dx: Fl
 
 @kn._inline
 def _body_rows(bi: int, s: int, nd: int, idx: IntArray, sl: FloatArray, dl: FloatArray,
-               sla: FloatArray, dla: FloatArray, a4: FloatArray, am: FloatArray,
+               sla: FloatArray, dla: FloatArray, a_p: FloatArray, a_g: FloatArray,
                f_pa: FloatArray, f_ga: FloatArray, p_ys: FloatArray, b_ys: FloatArray,
                p_abs: FloatArray, b_abs: FloatArray) -> None:
     """Uncertain body ``bi``: its link-frame regressor rows and magnitude bounds at sample
     ``s``, from everything moved into its link frame L: the ancestors' axes ``sl`` and
-    ``dl`` (depth, 6), the momentum and gravity-force matrices ``a4[0]``, ``a4[1]`` (6, 10)
-    of the body's velocity and gravity acceleration in L (``I_k(T pi) v_k = X* I_L(pi) X
-    v_k``, so ``s^T A(v_k) T = (X s)^T A(X v_k)``: no parameter map per sample); ``am`` its
-    link-frame parameter bounds. The magnitude bounds use the absolute twins of the moves
-    (``sla``, ``dla``, and ``a4[2]``, ``a4[3]`` the matrices of the moved magnitudes)."""
-    a_p, a_g, a_pa, a_ga = a4[0], a4[1], a4[2], a4[3]
-    for r6 in range(6):
-        x1 = 0.0
-        x2 = 0.0
-        for j in range(10):
-            x1 += abs(a_pa[r6, j]) * am[j]
-            x2 += abs(a_ga[r6, j]) * am[j]
-        f_pa[r6] = x1
-        f_ga[r6] = x2
+    ``dl`` (depth, 6), the momentum and gravity-force matrices ``a_p``, ``a_g`` (6, 10) of
+    the body's velocity and gravity acceleration in L (``I_k(T pi) v_k = X* I_L(pi) X
+    v_k``, so ``s^T A(v_k) T = (X s)^T A(X v_k)``: no parameter map per sample). The
+    magnitude bounds use the absolute twins of the moves (``sla``, ``dla``) and ``f_pa``,
+    ``f_ga`` (6,), the absolute body forces of the moved velocity and gravity twins."""
     for d in range(nd):
         i = idx[d]
         for j in range(10):
@@ -377,7 +368,8 @@ def _rows_kernel(
     vk, vl, f_p, f_g, f_pa, f_ga = w6[0], w6[1], w6[2], w6[3], w6[4], w6[5]
     zc, sa6, cr, fz, fv, av6 = w6[6], w6[7], w6[8], w6[9], w6[10], w6[11]
     gk6, gl, vla, gla = w6[12], w6[13], w6[14], w6[15]  # gravity acc. (0, g); twins
-    a4 = np.empty((4, 6, 10))        # momentum / gravity matrices (link frame), twins'
+    a2 = np.empty((2, 6, 10))        # momentum / gravity matrices (link frame)
+    a_p, a_g = a2[0], a2[1]
     b_rot_abs, b_pos_abs = np.abs(b_rot), np.abs(b_pos)
     any_eps = bool(np.any(eps > 0))
     has_unc = np.zeros(n, dtype=np.bool_)
@@ -414,12 +406,12 @@ def _rows_kernel(
                 # everything in the body's link frame L (b_rot, b_pos: L in frame k)
                 _link_frame_moves(nd, sx, dx, b_rot[bi], b_pos[bi], b_rot_abs[bi],
                                   b_pos_abs[bi], sl4, w6, w3)
-                _body_matrix(z3, z3, vl[0:3], vl[3:6], a4[0], e3)
-                _body_matrix(z3, z3, z3, gl[3:6], a4[1], e3)
-                _body_matrix(z3, z3, vla[0:3], vla[3:6], a4[2], e3)
-                _body_matrix(z3, z3, z3, gla[3:6], a4[3], e3)
-                _body_rows(bi, s, nd, idx, sl, dl, sla, dla, a4, b_absmax[bi], f_pa, f_ga,
-                           p_ys, b_ys, p_abs, b_abs)
+                _body_matrix(z3, z3, vl[0:3], vl[3:6], a_p, e3)
+                _body_matrix(z3, z3, z3, gl[3:6], a_g, e3)
+                _body_force(b_absmax[bi], z3, z3, vla[0:3], vla[3:6], f_pa, True, io, sv)
+                _body_force(b_absmax[bi], z3, z3, z3, gla[3:6], f_ga, True, io, sv)
+                _body_rows(bi, s, nd, idx, sl, dl, sla, dla, a_p, a_g, f_pa, f_ga, p_ys,
+                           b_ys, p_abs, b_abs)
                 if any_eps:
                     _errors(nd, sl, dl, idx, eps, vl, b_absmax[bi], meps, beps, s, zc, sa6, cr, fz,
                             fv, av6, io, sv, z3)

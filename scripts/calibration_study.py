@@ -105,7 +105,9 @@ def study(name: str, cfg_path: Path, tmp: Path, duration: float, seed: int) -> N
         out = tmp / f"{name}_{label.replace(' ', '_').replace(',', '')}.yaml"
         out.write_text(dump_config(res.config, out))
         configs[label] = out
-        miss = [m.split(": ", 1)[-1] for m in outside_box(build_model(res.config), tp)]
+        # coulomb_extra + disturbance is sized as one per-sample term: not checked part by part
+        miss = [m.split(": ", 1)[-1] for m in outside_box(build_model(res.config), tp)
+                if not m.startswith("true params: coulomb_extra.")]
         ident = [short_key(q.key) for q in res.quantities
                  if q.identified and not q.key.startswith("disturbance")]
         notes[label] = (f"{time.perf_counter() - t1:.1f} s, "

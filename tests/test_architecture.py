@@ -29,15 +29,12 @@ ALLOWED: dict[str, int] = {
     "iacli/logs/rosbag.py": 740,             # ROS 1 scan + rosbag2 + sqlite salvage
     "iacli/simulation.py": 1124,             # being edited on main; to simulation/
     # functions
-    "iacli/calibration/calibrate.py::calibrate": 113,
-    "iacli/calibration/identify.py::level1": 114,
     "iacli/calibration/identify.py::level2": 129,
-    "iacli/calibration/regression.py::build_regression": 91,
-    "iacli/cli/calibrate.py::calibrate": 127,   # option declarations are half of it
-    "iacli/cli/detect.py::detect": 90,
+    "iacli/cli/calibrate.py::calibrate": 117,   # option declarations are half of it
+    "iacli/cli/detect.py::detect": 83,
     "iacli/config.py::parse_config": 93,           # velocity_error (issue 11)
     "iacli/detection/detector.py::Detector._prepare": 82,      # need_qdd (issue 11)
-    "iacli/detection/momentum.py::MomentumEnvelope.push_rows": 115,   # issue 11
+    "iacli/detection/momentum.py::MomentumEnvelope.push_rows": 104,   # issue 11
     "iacli/config_write.py::dump_config": 116,      # detection.form (issue 11)
     "iacli/detection/detector.py::Detector.run": 155,          # the momentum branch
     "iacli/dynamics/envelope.py::torque_envelope": 96,
@@ -46,7 +43,7 @@ ALLOWED: dict[str, int] = {
     "iacli/dynamics/ianea.py::ianea_bounds": 112,
     "iacli/simulation.py::simulate": 153,
     "iacli/simulation.py::_control_loop": 86,
-    "iacli/simulation.py::_self_checks": 96,
+    "iacli/simulation.py::_self_checks": 90,
 }
 
 

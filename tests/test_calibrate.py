@@ -49,8 +49,11 @@ def _events(cfg_path: Path, log: Path) -> list[object]:
 
 
 def _truth_inside(res: object, tp: TrueParams, cfg_path: Path) -> list[str]:
-    """Values of the true robot outside the calibrated config's box."""
-    return outside_box(build_model(res.config), tp)  # type: ignore[attr-defined]
+    """Values of the true robot outside the calibrated config's box (``coulomb_extra``
+    left out: level 1 sizes ``coulomb_extra + disturbance`` as one per-sample term, checked
+    on the data by the detector, not part by part)."""
+    return [m for m in outside_box(build_model(res.config), tp)  # type: ignore[attr-defined]
+            if not m.startswith("true params: coulomb_extra.")]
 
 
 # --------------------------------------------------------------------------- exact data
@@ -219,9 +222,14 @@ def test_collision_in_calibration_log_is_flagged(sim: dict[str, object],
     events = _events(out, sim["coll"])  # type: ignore[arg-type]
     for c in sim["collisions"]:  # type: ignore[attr-defined]
         assert any(e.t_start <= c.t_end and e.t_end >= c.t_start for e in events)
-    # keeping them instead widens [d] far beyond the clean calibration's
+    # keeping them: the declared box does not explain them (exit 2) ...
+    with pytest.raises(CalibrationError, match="declared box does not explain the logs"):
+        calibrate(cfg, [sim["free1"], sim["coll"]],  # type: ignore[arg-type, list-item]
+                  CalibrationOptions(level=1, outliers="keep"))
+    # ... and with --noise fit [d] widens far beyond the clean calibration's
     kept = calibrate(cfg, [sim["free1"], sim["coll"]],  # type: ignore[arg-type, list-item]
-                     CalibrationOptions(level=1, outliers="keep"))
+                     CalibrationOptions(level=1, outliers="keep", noise="fit"))
+    assert any("outside the declared interval" in w for w in kept.warnings)
     clean_w = max(iv.hi - iv.lo for iv in calibrated[0].config.terms.disturbance)  # type: ignore[attr-defined]
     kept_w = max(iv.hi - iv.lo for iv in kept.config.terms.disturbance)
     assert kept_w > 3 * clean_w
@@ -357,7 +365,8 @@ def test_non_finite_rows_dropped_as_detect_does(tmp_path: Path, torque_cfg: Path
     bad.write_text("\n".join(lines) + "\n")
     res = calibrate(load_config(torque_cfg), [bad])
     assert res.dropped == 2
-    assert any("non-finite envelope dropped" in w for w in res.warnings)
+    assert any("non-finite momentum row(s) dropped" in w or "non-finite momentum row dropped" in w
+               for w in res.warnings), res.warnings
     out = tmp_path / "cal.yaml"
     out.write_text(dump_config(res.config, out))
     assert _events(out, bad) == []

@@ -1,8 +1,9 @@
 """``calibrate``: from a declared config and free-motion logs to a calibrated config.
 
 1. Read the logs as the detector does (:mod:`iacli.calibration.data`).
-2. Build the filtered linear model (:mod:`iacli.calibration.regression`), fit it by
-   bounded least squares and flag outliers: spans whose residual is more than
+2. Build the filtered linear model in the chosen row form (:mod:`iacli.calibration.forms`:
+   the acceleration-free momentum rows by default, or the paper's per-sample rows), fit it
+   by bounded least squares and flag outliers: spans whose residual is more than
    ``outlier_threshold`` robust sigmas beyond the model's slack (a collision, a bump),
    excluded from the fit and reported, never swallowed into ``[d]``.
 3. Level 2 (set membership, :func:`~iacli.calibration.identify.level2`): the tightest
@@ -11,8 +12,12 @@
    inflated by the margin); mapped back to the config's barycentric box (mass, COM,
    inertia about the COM), soundly, never outside the declared box.
 4. Level 1 (:func:`~iacli.calibration.identify.level1`): on the final box, the smallest
-   ``[d]`` per joint (and with ``friction=True`` viscous and Coulomb intervals) for which
-   the filtered envelope contains every sample, then widened by the margin.
+   per-sample term ``coulomb_extra + disturbance`` per joint (and with ``friction=True``
+   viscous and Coulomb intervals inside the declared ones) for which the detector's
+   filtered envelope contains every sample, widened by the margin but never beyond the
+   declared term (``noise: declared``; a term the data need outside it is an error: the
+   declared box does not explain the logs), then split back into ``coulomb_extra`` and
+   ``disturbance``, each inside its declared interval.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.calibration.data import CalibrationData, collect
+from iacli.calibration.forms import FORMS, FRICTION_NEEDS_PER_SAMPLE, row_form
 from iacli.calibration.identify import (
     NOISE_MODES,
     Level1,
@@ -39,17 +45,11 @@ from iacli.calibration.identify import (
     robust_fit,
 )
 from iacli.calibration.lp import CalibrationError
-from iacli.calibration.regression import (
-    FilteredModel,
-    build_regression,
-    filter_all,
-    filter_bounds,
-)
+from iacli.calibration.regression import FilteredModel
 from iacli.config import INERTIA_KEYS, Config, Interval, LinkUncertainty, Payload
-from iacli.dynamics.envelope import Method, torque_envelope
+from iacli.dynamics.envelope import Method
 from iacli.dynamics.interval import exact_down, exact_up
 from iacli.dynamics.model import BodyBox, build_model
-from iacli.errors import LogError
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -68,7 +68,9 @@ class CalibrationOptions:
     ``noise``: level 2's bound on what the model leaves unexplained, ``declared`` (the
     config's ``disturbance + coulomb_extra``: the true parameters stay inside whenever the
     declared model holds) or ``fit`` (the smallest bound the data allow, times 1 + margin:
-    tighter, not guaranteed)."""
+    tighter, not guaranteed); ``form``: the rows identified on, ``momentum`` (no
+    acceleration), ``per_sample`` (the paper's) or ``auto`` (the detector's form,
+    :func:`~iacli.calibration.forms.resolve_form`)."""
 
     level: int = 2
     margin: float = 0.10
@@ -77,6 +79,7 @@ class CalibrationOptions:
     outliers: str = "exclude"
     outlier_threshold: float = 8.0
     noise: str = "declared"
+    form: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,11 @@ class CalibrationResult:
     identifiable: bool
     elapsed_s: float
     warnings: list[str] = field(default_factory=list)
+    form: str = "momentum"
+    """The rows identified on (``momentum`` or ``per_sample``)."""
+    flagged: list[bool] | None = None
+    """Per outlier span: the calibrated detector raises an event there (set by the CLI
+    after replaying the logs, :func:`~iacli.calibration.evaluate.flagged_spans`)."""
 
 
 def _ival(lo: float, hi: float) -> Interval:
@@ -265,6 +273,9 @@ def validate_options(opt: CalibrationOptions) -> None:
         raise CalibrationError(f"calibrate: level must be 1 or 2, got {opt.level}")
     if opt.noise not in NOISE_MODES:
         raise CalibrationError(f"calibrate: noise must be declared or fit, got {opt.noise!r}")
+    if opt.form not in FORMS:
+        raise CalibrationError(f"calibrate: form must be one of {', '.join(FORMS)}, got "
+                               f"{opt.form!r}")
     if opt.outliers not in OUTLIER_MODES:
         raise CalibrationError(f"calibrate: outliers must be exclude or keep, got "
                                f"{opt.outliers!r}")
@@ -277,45 +288,94 @@ def validate_options(opt: CalibrationOptions) -> None:
                                " by set membership: use --level 1 --friction")
 
 
-def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None = None
-              ) -> CalibrationResult:
-    """Calibrate ``cfg`` on free-motion ``logs`` (module docstring)."""
-    t0 = time.perf_counter()
-    opt = options or CalibrationOptions()
-    validate_options(opt)
-    model = build_model(cfg)
-    data = collect(model, logs)
-    warnings: list[str] = []
-    for lg in data.logs:
-        for w in [*lg.result.log.warnings, *lg.result.warnings]:
-            warnings.append(f"{lg.path}: {w}")
-    # the declared envelope: rows where it is not finite are dropped (the filter restarts
-    # after them, as in the detector); where the signal leaves it, no robot of the
-    # declared box explains the data
-    with np.errstate(all="ignore"):
-        env = torque_envelope(model, data.q, data.qd, (data.qdd, data.qdd), method=opt.method)
-    bad = np.asarray(~(np.isfinite(env.lower).all(axis=1) & np.isfinite(env.upper).all(axis=1)
-                       & np.isfinite(data.tau).all(axis=1)), dtype=bool)
-    dropped = int(bad.sum())
-    lower, upper = env.lower, env.upper
-    if dropped:
-        for lg in data.logs:
-            k = int(bad[lg.start:lg.stop].sum())
-            if k == lg.samples:
-                raise LogError(f"{lg.path}: no usable samples (every envelope is non-finite:"
-                               " absurd positions or velocities?)")
-            if k:
-                warnings.append(f"{lg.path}: {k} sample(s) with a non-finite envelope "
-                                "dropped (the filter restarts after each, as in detect)")
-        data = data.drop(bad)
-        lower, upper = lower[~bad], upper[~bad]
-        if data.size == 0:
-            raise CalibrationError("calibrate: no sample with a finite envelope")
-    dl, dh = filter_bounds(data, lower, upper)
-    x_f = filter_all(data, data.tau)
-    outside = (x_f < dl) | (x_f > dh)
-    fm = build_regression(model, data, opt.method)
-    use = fm.use.copy()
+def _split_per_sample(total: FloatArray, ce: tuple[Interval, ...],
+                      dist: tuple[Interval, ...]) -> tuple[list[Interval], list[Interval]]:
+    """Level 1's per-sample term ``total`` (n, 2) back into ``coulomb_extra`` and
+    ``disturbance`` (the detector only sees their sum; the data cannot tell them apart).
+    ``coulomb_extra`` is kept as declared and the disturbance takes the rest,
+    ``[lo - c_lo, hi - c_hi]``; when ``total`` is narrower than ``coulomb_extra``, the
+    disturbance becomes a point and ``coulomb_extra`` the rest. When ``total`` lies inside
+    the declared sum, both stay inside their declared intervals; the sum is ``total``
+    (outward)."""
+    ce_out: list[Interval] = []
+    d_out: list[Interval] = []
+    for j in range(total.shape[0]):
+        c, d = ce[j], dist[j]
+        lo, hi = float(total[j, 0]), float(total[j, 1])
+        inside = lo >= c.lo + d.lo and hi <= c.hi + d.hi
+        if hi - lo >= c.hi - c.lo:
+            d_lo = math.nextafter(lo - c.lo, -math.inf)
+            d_hi = math.nextafter(hi - c.hi, math.inf)
+            if inside:
+                d_lo, d_hi = max(d.lo, d_lo), min(d.hi, d_hi)
+            ce_out.append(c)
+            d_out.append(Interval(min(d_lo, d_hi), max(d_lo, d_hi)))
+            continue
+        a, b = hi - c.hi, lo - c.lo           # points x with [lo, hi] - x inside c
+        x = (min(max(0.5 * (d.lo + d.hi), max(a, d.lo)), min(b, d.hi)) if inside
+             else 0.5 * (a + b))
+        c_lo = math.nextafter(lo - x, -math.inf)
+        c_hi = math.nextafter(hi - x, math.inf)
+        if inside:
+            c_lo, c_hi = max(c.lo, c_lo), min(c.hi, c_hi)
+        ce_out.append(Interval(min(c_lo, c_hi), max(c_lo, c_hi)))
+        d_out.append(Interval(x, x))
+    return ce_out, d_out
+
+
+def _check_level1(cfg: Config, l1: Level1, opt: CalibrationOptions, warnings: list[str]
+                  ) -> None:
+    """Guarantee of the declared noise bound: the per-sample term the data need lies in the
+    declared ``coulomb_extra + disturbance`` (else the declared box does not explain the
+    logs: exit 2); the margin never widens it beyond the declared one. ``noise: fit``:
+    outside is allowed, with a warning."""
+    for j, name in enumerate(cfg.joints):
+        c, d = cfg.terms.coulomb_extra[j], cfg.terms.disturbance[j]
+        lo, hi = c.lo + d.lo, c.hi + d.hi
+        need = l1.needed[j]
+        tol = 1e-6 * max(1.0, hi - lo, abs(lo), abs(hi))
+        if need[0] < lo - tol or need[1] > hi + tol:
+            what = (f"{name} needs coulomb_extra + disturbance [{need[0]:.4g}, "
+                    f"{need[1]:.4g}] N·m, declared [{lo:.4g}, {hi:.4g}]")
+            if opt.noise == "declared":
+                raise CalibrationError(
+                    f"calibrate: the declared box does not explain the logs: {what}. Widen "
+                    "disturbance, check the logs for contacts, or run with --noise fit")
+            warnings.append(f"level 1: {what}: calibrated outside the declared interval "
+                            "(--noise fit)")
+        elif opt.noise == "declared":
+            l1.total[j] = [max(lo, float(l1.total[j, 0])), min(hi, float(l1.total[j, 1]))]
+
+
+def _apply_level1(cfg: Config, new_cfg: Config, l1: Level1, opt: CalibrationOptions,
+                  quantities: list[Quantity]) -> Config:
+    terms = new_cfg.terms
+    ce, dist = _split_per_sample(l1.total, cfg.terms.coulomb_extra, cfg.terms.disturbance)
+    new_terms = replace(terms, disturbance=tuple(dist), coulomb_extra=tuple(ce))
+    for j, name in enumerate(cfg.joints):
+        for key, decl, cal in (("disturbance", cfg.terms.disturbance[j], dist[j]),
+                               ("friction.coulomb_extra", cfg.terms.coulomb_extra[j], ce[j])):
+            quantities.append(Quantity(f"{key}.{name}", "N·m", (decl.lo, decl.hi),
+                                       (cal.lo, cal.hi)))
+    if opt.friction and l1.viscous is not None and l1.coulomb is not None:
+        new_terms = replace(new_terms, viscous=tuple(_ival(*v) for v in l1.viscous),
+                            coulomb=tuple(_ival(*v) for v in l1.coulomb))
+        quantities[:] = [q for q in quantities if not q.key.startswith(
+            ("friction.viscous", "friction.coulomb."))]
+        for j, name in enumerate(cfg.joints):
+            for kind, arr in (("viscous", l1.viscous), ("coulomb", l1.coulomb)):
+                d = getattr(cfg.terms, kind)[j]
+                quantities.append(Quantity(f"friction.{kind}.{name}",
+                                           "N·m·s/rad" if kind == "viscous" else "N·m",
+                                           (d.lo, d.hi), (float(arr[j, 0]), float(arr[j, 1]))))
+    return replace(new_cfg, terms=new_terms)
+
+
+def _screen(fm: FilteredModel, data: CalibrationData, cfg: Config, opt: CalibrationOptions,
+            outside: NDArray[np.bool_], warnings: list[str]
+            ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], list[OutlierSpan], FloatArray]:
+    """Robust fit and outlier screening: (theta, c, excluded rows, spans, sigma)."""
+    use = fm.use
     theta, c = robust_fit(fm, use)
     excl, spans, sigma = find_outliers(fm, data, theta, c, use, opt.outlier_threshold,
                                        cfg.detection.merge_gap, cfg.joints, outside)
@@ -329,17 +389,54 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
                                            clean=use & ~excl)
         if np.array_equal(prev, excl):
             break
-    for sp in spans:
+    warnings.extend(outlier_messages(spans, opt.outliers))
+    return theta, c, excl, spans, sigma
+
+
+def outlier_messages(spans: list[OutlierSpan], outliers: str,
+                     flagged: list[bool] | None = None) -> list[str]:
+    """One warning per outlier span; ``flagged``: per span, whether the calibrated
+    detector raises an event there (a contact), known once the calibrated config has been
+    replayed (:func:`iacli.calibration.evaluate.flagged_spans`); None: not known yet."""
+    out = []
+    for k, sp in enumerate(spans):
         where = (f"{sp.log}: outlier {sp.t_start:.3f}-{sp.t_end:.3f} s on "
                  f"{', '.join(sp.joints)} ({sp.score:.0f} sigma beyond the model, "
                  + ("outside" if sp.declared_exceeded else "inside") + " the declared envelope)")
-        if opt.outliers == "exclude":
-            warnings.append(f"{where}: excluded (a collision or contact? the calibrated "
-                            "detector flags it; if it was free motion, calibrate with "
-                            "--outliers keep)")
-        else:
-            warnings.append(f"{where}: kept (--outliers keep): [d] widened to contain it "
-                            "(left out of level 2)")
+        if outliers == "keep":
+            out.append(f"{where}: kept (--outliers keep): level 1 contains it (left out of "
+                       "level 2)")
+            continue
+        flag = None if flagged is None else flagged[k]
+        verdict = {None: "excluded from the fit",
+                   True: "excluded from the fit; the calibrated detector flags it (a contact?)",
+                   False: "excluded from the fit; the calibrated detector does not flag it "
+                   "(unusual motion, or a contact smaller than the calibrated envelope; if it "
+                   "was free motion, calibrate with --outliers keep)"}[flag]
+        out.append(f"{where}: {verdict}")
+    return out
+
+
+def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None = None
+              ) -> CalibrationResult:
+    """Calibrate ``cfg`` on free-motion ``logs`` (module docstring)."""
+    t0 = time.perf_counter()
+    opt = options or CalibrationOptions()
+    validate_options(opt)
+    form = row_form(cfg, opt.form, opt.method)
+    if opt.friction and form.name == "momentum":
+        raise CalibrationError(FRICTION_NEEDS_PER_SAMPLE)
+    model = build_model(cfg)
+    data = collect(model, logs)
+    warnings: list[str] = []
+    for lg in data.logs:
+        for w in [*lg.result.log.warnings, *lg.result.warnings]:
+            warnings.append(f"{lg.path}: {w}")
+    prep = form.prepare(model, data)
+    data, fm = prep.data, prep.fm
+    warnings.extend(prep.warnings)
+    use = fm.use.copy()
+    theta, c, excl, spans, sigma = _screen(fm, data, cfg, opt, prep.outside, warnings)
     # level 2 never fits flagged rows (rows the declared box cannot explain would make it
     # infeasible); --outliers keep applies to level 1
     fit2 = use & ~excl
@@ -351,42 +448,22 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     new_cfg = cfg
     identifiable = fm.p > 0 and any(col.lo < col.hi for col in fm.columns)
     if opt.level == 2 and identifiable:
-        terms = cfg.terms
-        lo = np.array([a.lo + b.lo for a, b in zip(terms.coulomb_extra, terms.disturbance,
-                                                   strict=True)])
-        hi = np.array([a.hi + b.hi for a, b in zip(terms.coulomb_extra, terms.disturbance,
-                                                   strict=True)])
-        dec = filter_bounds(data, np.broadcast_to(lo, data.tau.shape).copy(),
-                            np.broadcast_to(hi, data.tau.shape).copy())
         if not fit2.any():
             raise CalibrationError("calibrate: every sample was flagged as an outlier")
-        l2 = level2(fm, fit2, theta, c, opt.margin, opt.noise, dec, cfg.joints)
+        l2 = level2(fm, fit2, theta, c, opt.margin, opt.noise, prep.declared_noise, cfg.joints)
         warnings.extend(l2.warnings)
         new_cfg, quantities = _apply_level2(cfg, fm, l2)
     elif opt.level == 2:
         warnings.append("level 2: the config declares no uncertain body parameter or "
                         "friction interval; only the disturbance is calibrated")
     new_model = build_model(new_cfg) if new_cfg is not cfg else model
-    l1 = level1(new_model, data, fit_rows, opt.margin, opt.friction, opt.method)
-    terms = new_cfg.terms
-    new_terms = replace(terms, disturbance=tuple(_ival(*d) for d in l1.disturbance))
-    for j, name in enumerate(cfg.joints):
-        quantities.append(Quantity(f"disturbance.{name}", "N·m",
-                                   (cfg.terms.disturbance[j].lo, cfg.terms.disturbance[j].hi),
-                                   (float(l1.disturbance[j, 0]), float(l1.disturbance[j, 1]))))
-    if opt.friction and l1.viscous is not None and l1.coulomb is not None:
-        new_terms = replace(new_terms, viscous=tuple(_ival(*v) for v in l1.viscous),
-                            coulomb=tuple(_ival(*v) for v in l1.coulomb))
-        quantities = [q for q in quantities if not q.key.startswith("friction.")]
-        for j, name in enumerate(cfg.joints):
-            for kind, arr in (("viscous", l1.viscous), ("coulomb", l1.coulomb)):
-                d = getattr(cfg.terms, kind)[j]
-                quantities.append(Quantity(f"friction.{kind}.{name}",
-                                           "N·m·s/rad" if kind == "viscous" else "N·m",
-                                           (d.lo, d.hi), (float(arr[j, 0]), float(arr[j, 1]))))
-    new_cfg = replace(new_cfg, terms=new_terms)
+    bounds = np.array([[[v.lo, v.hi], [k.lo, k.hi]] for v, k in
+                       zip(cfg.terms.viscous, cfg.terms.coulomb, strict=True)])
+    l1 = level1(form.level1_rows(new_model, data, fit_rows, opt.friction), cfg.joints,
+                opt.margin, bounds if opt.friction else None)
+    _check_level1(cfg, l1, opt, warnings)
+    new_cfg = _apply_level1(cfg, new_cfg, l1, opt, quantities)
     return CalibrationResult(new_cfg, cfg, opt, data, int(fm.use.sum()),
                              int((use & excl).sum()) if opt.outliers == "exclude" else 0,
-                             dropped,
-                             spans, sigma.tolist(), quantities, l1, l2, identifiable,
-                             time.perf_counter() - t0, warnings)
+                             prep.dropped, spans, sigma.tolist(), quantities, l1, l2,
+                             identifiable, time.perf_counter() - t0, warnings, form.name)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from iacli.calibration.identify import OutlierSpan
 from iacli.config import Config
 from iacli.detection.detector import Detector, log_spec
 from iacli.detection.results import BlockSink, DetectionResult
@@ -45,3 +46,11 @@ def compare(before: Config, after: Config, logs: list[tuple[Path, str]],
             sinks.append(s)
         out.append(Comparison(res[0].path, role, res[0], res[1], sinks[0], sinks[1]))
     return out
+
+
+def flagged_spans(spans: list[OutlierSpan], comps: list[Comparison]) -> list[bool]:
+    """Per outlier span of the calibration logs: does the calibrated detector raise an
+    event overlapping it (``comps``: :func:`compare` of the same logs)?"""
+    after = {c.path: c.after.events for c in comps if c.role == "calibration"}
+    return [any(e.t_start <= sp.t_end and e.t_end >= sp.t_start
+                for e in after.get(sp.log, [])) for sp in spans]

@@ -372,12 +372,13 @@ def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray
 
 @dataclass
 class Level1:
-    """Per joint (configured order): the calibrated ``disturbance`` (n, 2) N·m, the
-    friction intervals ``viscous``/``coulomb`` (n, 2) when fitted (else None), the
-    tightest mean filtered envelope width ``width`` (n,) N·m, and ``needed`` (n, 2) the
-    disturbance before the margin."""
+    """Per joint (configured order): the per-sample term ``coulomb_extra + disturbance``
+    that makes the filtered envelope contain every used sample, ``needed`` (n, 2) N·m
+    (before the margin) and ``total`` (n, 2) (after it); the friction intervals
+    ``viscous``/``coulomb`` (n, 2) when fitted (else None); the tightest mean filtered
+    envelope width ``width`` (n,) N·m."""
 
-    disturbance: FloatArray
+    total: FloatArray
     needed: FloatArray
     width: FloatArray
     viscous: FloatArray | None = None
@@ -385,21 +386,39 @@ class Level1:
     lp_count: int = 0
 
 
-def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: float,
-           friction: bool, method: Method = "exact") -> Level1:
-    """The smallest per-joint ``[d]`` (and with ``friction``, viscous and Coulomb
-    intervals) for which the filtered envelope of ``model``'s box contains every used
-    sample of ``data``; then ``[d]`` widened by ``margin`` x the mean envelope width
-    (half on each side)."""
+@dataclass
+class Level1Rows:
+    """The filtered envelope as a linear function of level 1's unknowns ``z`` (k,) per
+    joint: ``(d_lo, d_hi)`` of the per-sample term, then with friction ``(v_lo, v_hi,
+    c_lo, c_hi)``: lower ``fl0 + fa @ z``, upper ``fu0 + fb @ z``; ``fa``, ``fb`` (T, n, k),
+    ``fl0``, ``fu0``, ``x_f`` (the filtered signal) (T, n) N·m; ``use`` (T,)."""
+
+    fa: FloatArray
+    fb: FloatArray
+    fl0: FloatArray
+    fu0: FloatArray
+    x_f: FloatArray
+    use: BoolArray
+
+
+def without_per_sample_terms(model: RobotModel, friction: bool = False) -> RobotModel:
+    """``model`` without ``disturbance`` and ``coulomb_extra`` (level 1 sizes their sum),
+    and with ``friction`` without viscous and Coulomb friction either."""
+    jb = model.joint_box
+    zero = np.zeros_like(jb.disturbance)
+    box = dc_replace(jb, disturbance=zero, coulomb_extra=zero)
+    if friction:
+        box = dc_replace(box, viscous=zero, coulomb=zero)
+    return dc_replace(model, joint_box=box)
+
+
+def level1_rows(model: RobotModel, data: CalibrationData, use: BoolArray, friction: bool,
+                method: Method = "exact") -> Level1Rows:
+    """:class:`Level1Rows` of the per-sample form (the envelope filtered with the
+    detector's ``h+``/``h-`` split)."""
     cfg = model.config
     n, t = cfg.n, data.size
-    jb = model.joint_box
-    # the envelope of everything but the calibrated terms
-    base = model.with_terms(disturbance=False, viscous=not friction, coulomb=not friction)
-    # keep the acceleration error (with_terms drops it) and coulomb_extra
-    base = dc_replace(base, joint_box=dc_replace(
-        base.joint_box, accel_error=jb.accel_error,
-        coulomb_extra=jb.coulomb_extra if friction else base.joint_box.coulomb_extra))
+    base = without_per_sample_terms(model, friction)
     with np.errstate(all="ignore"):
         env = torque_envelope(base, data.q, data.qd, (data.qdd, data.qdd), method=method)
     finite: BoolArray = np.asarray(np.isfinite(env.lower).all(axis=1)
@@ -437,13 +456,25 @@ def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: flo
         bp = filter_all(data, beta.reshape(t, n * k), "h+").reshape(t, n, k)
         bm = filter_all(data, beta.reshape(t, n * k), "h-").reshape(t, n, k)
         fa, fb = ap - bm, bp - am
+    return Level1Rows(fa, fb, fl0, fu0, x_f, use)
+
+
+def level1(rows: Level1Rows, joints: tuple[str, ...], margin: float,
+           bounds: FloatArray | None = None) -> Level1:
+    """The smallest per-joint per-sample term ``[d_lo, d_hi]`` (and with friction rows,
+    viscous and Coulomb intervals inside ``bounds`` (n, 2, 2): declared (lo, hi) of viscous
+    and Coulomb) for which the envelope of :class:`Level1Rows` contains every used sample;
+    then widened by ``margin`` x the mean envelope width (half on each side)."""
+    fa, fb, fl0, fu0, x_f = rows.fa, rows.fb, rows.fl0, rows.fu0, rows.x_f
+    n, k = fa.shape[1], fa.shape[2]
+    friction = k == 6
     dist = np.zeros((n, 2))
     needed = np.zeros((n, 2))
     width = np.zeros(n)
     vis = np.zeros((n, 2)) if friction else None
     cou = np.zeros((n, 2)) if friction else None
     lp_count = 0
-    idx = np.flatnonzero(use)
+    idx = np.flatnonzero(rows.use)
     if idx.size == 0:
         raise CalibrationError("calibrate: no usable sample left")
     for j in range(n):
@@ -457,8 +488,11 @@ def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: flo
             e[lo_i], e[hi_i] = 1.0, -1.0
             extra.append(e)
         lb = np.full(k, -np.inf)
+        ub = np.full(k, np.inf)
         if friction:
-            lb[2:] = 0.0
+            assert bounds is not None
+            lb[2:4], ub[2:4] = bounds[j, 0, 0], bounds[j, 0, 1]
+            lb[4:6], ub[4:6] = bounds[j, 1, 0], bounds[j, 1, 1]
         src = DenseRows(a, b)
         scale = float(np.abs(x_f[idx, j]).max() + np.abs(fl0[idx, j]).max()
                       + np.abs(fu0[idx, j]).max()) + 1e-300
@@ -466,13 +500,15 @@ def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: flo
         order = np.argsort(ex0)
         work = set(order[:200].tolist()) | set(
             np.linspace(0, b.size - 1, min(b.size, 200)).astype(int).tolist())
-        prob = Problem(cobj, src, lb, np.full(k, np.inf), np.array(extra), np.zeros(len(extra)),
+        prob = Problem(cobj, src, lb, ub, np.array(extra), np.zeros(len(extra)),
                        work=work, tol=1e-10 * scale)
-        sol = solve(prob, f"the disturbance of {cfg.joints[j]}")
+        sol = solve(prob, f"the disturbance of {joints[j]}")
         lp_count += prob.lp_count
         if sol.status != "optimal":
-            raise CalibrationError(f"calibrate: {cfg.joints[j]}: no disturbance interval "
-                                   "contains the data")
+            raise CalibrationError(
+                f"calibrate: {joints[j]}: no disturbance interval contains the data"
+                + (" with viscous and Coulomb friction inside the declared intervals "
+                   "(the declared box does not explain the logs)" if friction else ""))
         z = sol.z
         # among the narrowest solutions, the one with the largest clearance s on both
         # sides (centres [d] when the box alone already covers the data)
@@ -482,9 +518,9 @@ def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: flo
         b2 = np.concatenate([np.zeros(len(extra)), [float(cobj @ z) + 1e-9 * scale]])
         c2 = np.zeros(k + 1)
         c2[-1] = -1.0
-        prob2 = Problem(c2, src2, np.concatenate([lb, [0.0]]), np.full(k + 1, np.inf), ext2,
-                        b2, work=set(prob.work), tol=1e-10 * scale)
-        sol2 = solve(prob2, f"the disturbance of {cfg.joints[j]} (centring)")
+        prob2 = Problem(c2, src2, np.concatenate([lb, [0.0]]), np.concatenate([ub, [np.inf]]),
+                        ext2, b2, work=set(prob.work), tol=1e-10 * scale)
+        sol2 = solve(prob2, f"the disturbance of {joints[j]} (centring)")
         lp_count += prob2.lp_count
         if sol2.status == "optimal":
             z = sol2.z[:k]
@@ -496,6 +532,6 @@ def level1(model: RobotModel, data: CalibrationData, use: BoolArray, margin: flo
         dist[j] = [float(down(np.array(z[0] - half - eps))), float(up(np.array(z[1] + half + eps)))]
         width[j] = w
         if vis is not None and cou is not None:
-            vis[j] = [max(0.0, z[2] - eps), z[3] + eps]
-            cou[j] = [max(0.0, z[4] - eps), z[5] + eps]
+            vis[j] = [max(lb[2], z[2] - eps), min(ub[2], z[3] + eps)]
+            cou[j] = [max(lb[4], z[4] - eps), min(ub[4], z[5] + eps)]
     return Level1(dist, needed, width, vis, cou, lp_count)

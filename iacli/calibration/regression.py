@@ -147,6 +147,28 @@ def coulomb_sign(cfg: Config, qd: FloatArray) -> FloatArray:
     return np.where(qd - bhi > 0, 1.0, np.where(qd - blo < 0, -1.0, 0.0))
 
 
+def model_columns(model: RobotModel) -> tuple[list[Column], list[int]]:
+    """The unknowns of the linear model: 10 standard parameters per uncertain body (prior
+    bounds: the hull of ``pi_L`` over the body's box), then every joint term the config
+    gives as an interval (:data:`JOINT_TERMS` order); and the joint of each joint-term
+    column."""
+    cfg = model.config
+    columns: list[Column] = []
+    for bi, b in enumerate(model.uncertain_bodies):
+        c, r = pi_hull(b)
+        for k, nm in enumerate(PI_NAMES):
+            columns.append(Column(f"{b.name}.{nm}", "body", bi, -1, float(c[k] - r[k]),
+                                  float(c[k] + r[k])))
+    terms = cfg.terms
+    fric_joint: list[int] = []
+    for kind in JOINT_TERMS:
+        for j, iv in enumerate(getattr(terms, kind)):
+            if not iv.is_point:
+                columns.append(Column(f"{kind}.{cfg.joints[j]}", kind, -1, j, iv.lo, iv.hi))
+                fric_joint.append(j)
+    return columns, fric_joint
+
+
 def build_regression(model: RobotModel, data: CalibrationData, method: Method = "exact",
                      chunk: int = 8192) -> FilteredModel:
     """The filtered linear model of the calibration samples (module docstring)."""
@@ -156,20 +178,8 @@ def build_regression(model: RobotModel, data: CalibrationData, method: Method = 
     inv = np.argsort(perm)
     bodies = model.uncertain_bodies
     nb = 10 * len(bodies)
-    columns: list[Column] = []
-    for bi, b in enumerate(bodies):
-        c, r = pi_hull(b)
-        for k, nm in enumerate(PI_NAMES):
-            columns.append(Column(f"{b.name}.{nm}", "body", bi, -1, float(c[k] - r[k]),
-                                  float(c[k] + r[k])))
+    columns, fric_joint = model_columns(model)
     terms = cfg.terms
-    fric_joint: list[int] = []
-    for kind, ivs in (("rotor_inertia", terms.rotor_inertia), ("viscous", terms.viscous),
-                      ("coulomb", terms.coulomb)):
-        for j, iv in enumerate(ivs):
-            if not iv.is_point:
-                columns.append(Column(f"{kind}.{cfg.joints[j]}", kind, -1, j, iv.lo, iv.hi))
-                fric_joint.append(j)
     nf = len(fric_joint)
 
     phi = np.zeros((t_all, n, nb))

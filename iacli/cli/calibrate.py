@@ -9,6 +9,7 @@ import typer
 
 from iacli.cli.exits import handle_errors
 from iacli.cli.options import (
+    CalibrationForm,
     ConfigArg,
     MethodChoice,
     NoiseMode,
@@ -43,6 +44,36 @@ def parse_margin(text: str) -> float:
     return v
 
 
+def _check_paths(config: Path, urdf: Path, out: Path, report: Path | None, logs: list[Path],
+                 held: list[Path]) -> Path:
+    """Refuse outputs that would overwrite an input or land inside a log directory, and
+    missing logs; returns the report directory."""
+    from iacli.errors import LogError, UsageError
+    from iacli.io.guard import refuse_overwrite
+
+    refuse_overwrite("--out", out, (config, urdf, *logs, *held))
+    for p in [*logs, *held]:
+        if not p.exists():
+            raise LogError(f"{p}: log not found")
+    if out.exists() and out.is_dir():
+        raise UsageError(f"{out}: --out must be a YAML file path, not a directory")
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise UsageError(f"{out}: --out must end in .yaml or .yml")
+    rep_dir = report if report is not None else out.with_name(out.stem + "_report")
+    refuse_overwrite("--report", rep_dir, (config, urdf, *logs, *held))
+    if rep_dir.resolve() == out.resolve():
+        raise UsageError(f"{rep_dir}: --report must differ from --out")
+    for p in [*logs, *held]:
+        rp = p.resolve()
+        for what, target in (("--out", out), ("--report", rep_dir)):
+            t = target.resolve()
+            if t == rp or (rp.is_dir() and t.is_relative_to(rp)):
+                raise UsageError(f"{target}: {what} would overwrite the log {p}")
+    if not out.parent.exists():
+        raise UsageError(f"{out}: directory {out.parent} does not exist")
+    return rep_dir
+
+
 @app.command()
 @handle_errors
 def calibrate(
@@ -73,6 +104,11 @@ def calibrate(
         "disturbance + coulomb_extra; the true parameters stay inside if it holds) or fit "
         "(the smallest bound the data allow x (1 + margin): tighter, not guaranteed).")
     ] = NoiseMode.declared.value,
+    form: Annotated[str, typer.Option(
+        metavar=choices(CalibrationForm),
+        help="Rows to identify on: momentum (acceleration-free, the detector's default "
+        "form), per_sample (the paper's, with acceleration_error) or auto (the config's "
+        "detection.form).")] = CalibrationForm.auto.value,
     outliers: Annotated[str, typer.Option(
         metavar=choices(OutlierMode),
         help="exclude: leave flagged spans (contacts, bumps) out of the fit and report "
@@ -107,11 +143,10 @@ def calibrate(
 
     from iacli.calibration import CalibrationOptions
     from iacli.calibration import calibrate as run_calibration
-    from iacli.calibration.calibrate import validate_options
-    from iacli.calibration.evaluate import compare
+    from iacli.calibration.calibrate import outlier_messages, validate_options
+    from iacli.calibration.evaluate import compare, flagged_spans
     from iacli.config import load_config
-    from iacli.errors import LogError, UsageError
-    from iacli.io.guard import refuse_overwrite
+    from iacli.errors import UsageError
     from iacli.reports.calibrate_report import (
         calibrated_yaml,
         report_dict,
@@ -124,29 +159,10 @@ def calibrate(
     m = parse_margin(margin)
     cfg = load_config(config)
     held = list(hold_out or [])
-    refuse_overwrite("--out", out, (config, cfg.robot.urdf, *logs, *held))
-    for p in [*logs, *held]:
-        if not p.exists():
-            raise LogError(f"{p}: log not found")
-    if out.exists() and out.is_dir():
-        raise UsageError(f"{out}: --out must be a YAML file path, not a directory")
-    if out.suffix.lower() not in (".yaml", ".yml"):
-        raise UsageError(f"{out}: --out must end in .yaml or .yml")
-    rep_dir = report if report is not None else out.with_name(out.stem + "_report")
-    refuse_overwrite("--report", rep_dir, (config, cfg.robot.urdf, *logs, *held))
-    if rep_dir.resolve() == out.resolve():
-        raise UsageError(f"{rep_dir}: --report must differ from --out")
-    for p in [*logs, *held]:
-        rp = p.resolve()
-        for what, target in (("--out", out), ("--report", rep_dir)):
-            t = target.resolve()
-            if t == rp or (rp.is_dir() and t.is_relative_to(rp)):
-                raise UsageError(f"{target}: {what} would overwrite the log {p}")
-    if not out.parent.exists():
-        raise UsageError(f"{out}: directory {out.parent} does not exist")
+    rep_dir = _check_paths(config, cfg.robot.urdf, out, report, [*logs], held)
     opts = CalibrationOptions(level=level, margin=m, friction=friction,
                               method=method.value, outliers=outliers,
-                              outlier_threshold=outlier_sigma, noise=noise)
+                              outlier_threshold=outlier_sigma, noise=noise, form=form)
     validate_options(opts)
     try:                                 # fail before the work, not after it
         rep_dir.mkdir(parents=True, exist_ok=True)
@@ -154,14 +170,19 @@ def calibrate(
         raise UsageError(f"{rep_dir}: cannot create the report directory "
                           f"({exc.strerror or exc})") from None
     res = run_calibration(cfg, list(logs), opts)
-    for w in res.warnings:
-        typer.echo(f"iacli: warning: {w}", err=True)
     text = calibrated_yaml(res, out, list(logs))
     write_yaml(out, text)
     new_cfg = load_config(out)       # what the user gets, exactly as written
     comps = compare(cfg, new_cfg, [(p, "calibration") for p in logs]
                     + [(p, "hold-out") for p in held], method.value, jobs,
                     sink=ResidualBuffer)
+    # the outlier spans, now that the calibrated detector has seen them
+    res.flagged = flagged_spans(res.outliers, comps)
+    spans = set(outlier_messages(res.outliers, opts.outliers))
+    res.warnings = [w for w in res.warnings if w not in spans] + outlier_messages(
+        res.outliers, opts.outliers, res.flagged)
+    for w in res.warnings:
+        typer.echo(f"iacli: warning: {w}", err=True)
     inputs = {"config": config, "urdf": cfg.robot.urdf, "calibrated": out,
               **{f"log{i + 1}": p for i, p in enumerate(logs)},
               **{f"hold_out{i + 1}": p for i, p in enumerate(held)}}

@@ -52,6 +52,14 @@ class NoiseMode(str, Enum):
     fit = "fit"
 
 
+class CalibrationForm(str, Enum):
+    """``calibrate --form`` (checked by the library too)."""
+
+    auto = "auto"
+    momentum = "momentum"
+    per_sample = "per_sample"
+
+
 class OutlierMode(str, Enum):
     """``calibrate --outliers`` (checked by the library too)."""
 

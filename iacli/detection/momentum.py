@@ -188,6 +188,12 @@ class MomentumBlock:
     nominal: FloatArray
     shares: dict[str, FloatArray]
     stepped: NDArray[np.bool_]
+    linear: dict[str, FloatArray] | None = None
+    """With ``MomentumEnvelope(keep_linear=True)``: the filtered channel groups of the
+    linear model, model order, (C, T) each (``signal``, ``rest``, ``y{b}`` (n * 10, T) per
+    uncertain body, ``rotor``, ``viscous``, ``ones``; ``ones_abs`` the step indicator
+    through ``|h|``; ``velocity_error`` and ``rounding`` the radii; torque units), for
+    ``iacli calibrate``."""
 
     def width_min(self) -> FloatArray:
         """(n,) smallest ``upper - lower`` over the stepped samples (inf if none)."""
@@ -225,12 +231,15 @@ class MomentumEnvelope:
     ``model``: the robot and its box; ``spec``: the detection filter; ``fs``: the log's
     sample rate (Hz); ``unit``: ``"torque"`` or ``"current"``; ``timing``: ``"sampled"``
     or ``"held"``; ``velocity_error`` (n,) rad/s in configured order; ``threads``: the
-    compiled per-sample kernels split each block over that many threads.
+    compiled per-sample kernels split each block over that many threads; ``keep_linear``:
+    blocks carry their filtered linear channels (:attr:`MomentumBlock.linear`).
     """
 
     def __init__(self, model: RobotModel, spec: FilterSpec, fs: float, unit: str,
-                 timing: str, velocity_error: FloatArray, threads: int = 1) -> None:
+                 timing: str, velocity_error: FloatArray, threads: int = 1,
+                 keep_linear: bool = False) -> None:
         self.model = model
+        self.keep_linear = keep_linear
         self.threads = max(1, threads)
         self.n = model.n
         self.perm = model.perm
@@ -354,6 +363,22 @@ class MomentumEnvelope:
             seg.firs["habs"] = FirStream(self.habs)
         return seg.firs["habs"].push(radii)
 
+    def _input_scale(self, cols: list[FloatArray]) -> FloatArray:
+        """Scale (n, T) of the recursion's inputs ``cols`` (:meth:`push_rows`' channel
+        groups), the sum over channels of ``|x| |pi|max``: its rounding margin (the
+        rounding of the inputs themselves is covered by the velocity-error radii)."""
+        jb = self.model.joint_box
+        n, tt = self.n, cols[0].shape[1]
+        scale = np.abs(cols[0]) + np.abs(cols[1]) + 1.0
+        o = 2
+        for bi in range(len(self.bodies)):
+            scale += np.einsum("ipt,p->it", np.abs(cols[o]).reshape(n, 10, tt),
+                               self.absmax[bi])
+            o += 1
+        return np.asarray(scale + np.max(np.abs(jb.rotor), axis=1)[:, None] * np.abs(cols[o])
+                          + np.max(np.abs(jb.viscous), axis=1)[:, None] * np.abs(cols[o + 1])
+                          + np.abs(cols[o + 2]) + np.abs(cols[o + 3]))
+
     def push_rows(self, t: FloatArray, rows: SampleRows) -> MomentumBlock:
         """:meth:`push` from rows computed by :meth:`rows` (``t`` (T,) s)."""
         cur = rows.values
@@ -404,19 +429,8 @@ class MomentumEnvelope:
                                                 seg.states.get("main"), axis=1)
         parts, starts = _split(y, names, [c.shape[0] for c in cols])
 
-        # scale of the recursion's inputs, sum over channels of |x| |pi|max (its rounding
-        # margin); the rounding of the inputs themselves is covered below (u1, u2, b_err)
         jb = self.model.joint_box
-        scale = np.abs(cols[0]) + np.abs(cols[1]) + 1.0
-        o = 2
-        for bi in range(len(self.bodies)):
-            scale += np.einsum("ipt,p->it", np.abs(cols[o]).reshape(n, 10, tt),
-                               self.absmax[bi])
-            o += 1
-        scale += (np.max(np.abs(jb.rotor), axis=1)[:, None] * np.abs(cols[o])
-                  + np.max(np.abs(jb.viscous), axis=1)[:, None] * np.abs(cols[o + 1])
-                  + np.abs(cols[o + 2]) + np.abs(cols[o + 3]))
-        rm = _running_max(scale, seg, "scale")
+        rm = _running_max(self._input_scale(cols), seg, "scale")
         b_abs2 = cur["b_abs"] + shifted("b_abs")
 
         # per-step radii through |h| (and the momentum-row errors through |Dh|)
@@ -464,9 +478,11 @@ class MomentumEnvelope:
             nominal = nominal / (0.5 * (k.lo + k.hi))[:, None]
         nominal = np.clip(nominal, lower, upper)
         perm = self.perm
+        linear = ({**parts, "ones_abs": s_abs, "velocity_error": vel_err, "rounding": rnd}
+                  if self.keep_linear else None)
         return MomentumBlock(parts["signal"][perm].T, lower[perm].T, upper[perm].T,
                              nominal[perm].T, {k: v[perm].T for k, v in shares.items()},
-                             step)
+                             step, linear)
 
 
 def _split(y: FloatArray, names: list[str], sizes: list[int]

@@ -48,13 +48,15 @@ def calibrated_yaml(res: CalibrationResult, out: Path, logs: list[Path]) -> str:
     n_out = len(res.outliers)
     level = ("level 2 (set membership, noise bound: "
              f"{'declared disturbance + coulomb_extra' if o.noise == 'declared' else 'fit'})"
-             " then level 1 (disturbance" if o.level == 2 else "level 1 (disturbance")
+             " then level 1 (coulomb_extra + disturbance" if o.level == 2
+             else "level 1 (coulomb_extra + disturbance")
     level += " and friction)" if o.friction else ")"
     header = [
         f"Calibrated by iacli {__version__} calibrate on "
         f"{_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         f"from {res.declared.path}",
-        f"method: {level}; margin {100 * o.margin:g} %; envelope method {o.method}",
+        f"method: {level}; {res.form} rows; margin {100 * o.margin:g} %; envelope method "
+        f"{o.method}",
         "logs (free motion):",
         *[f"  {p}  sha256 {sha256_path(p)}" for p in logs],
         f"samples used: {res.used - res.excluded}; outlier samples excluded: {res.excluded}"
@@ -114,6 +116,7 @@ def report_dict(res: CalibrationResult, comps: list[Comparison], inputs: dict[st
         "command": "calibrate",
         "output": str(output),
         "options": {"level": o.level, "margin": o.margin, "friction": o.friction,
+                    "form": res.form,
                     "method": o.method, "outliers": o.outliers,
                     "outlier_threshold_sigma": o.outlier_threshold, "noise": o.noise},
         "signal_unit": unit,
@@ -128,7 +131,8 @@ def report_dict(res: CalibrationResult, comps: list[Comparison], inputs: dict[st
                     "excluded_outliers": res.excluded,
                     "dropped_non_finite_envelope": res.dropped,
                     "unusable": res.data.size - res.used + res.dropped},
-        "outliers": [vars(s) for s in res.outliers],
+        "outliers": [{**vars(s), "calibrated_alarm": None if res.flagged is None
+                      else res.flagged[k]} for k, s in enumerate(res.outliers)],
         "residual_sigma_Nm": dict(zip(cfg.joints, res.sigma, strict=True)),
         "level2": None if l2 is None else {
             "noise": o.noise,
@@ -137,8 +141,8 @@ def report_dict(res: CalibrationResult, comps: list[Comparison], inputs: dict[st
                                else dict(zip(cfg.joints, l2.rho.tolist(), strict=True))),
             "linear_programs": l2.lp_count, "working_rows": l2.working_rows},
         "level1": {
-            "disturbance_needed_Nm": dict(zip(cfg.joints, res.level1.needed.tolist(),
-                                              strict=True)),
+            "per_sample_term_needed_Nm": dict(zip(cfg.joints, res.level1.needed.tolist(),
+                                                  strict=True)),
             "tightest_mean_width_Nm": dict(zip(cfg.joints, res.level1.width.tolist(),
                                                strict=True)),
             "linear_programs": res.level1.lp_count},
@@ -147,7 +151,8 @@ def report_dict(res: CalibrationResult, comps: list[Comparison], inputs: dict[st
                        for q in res.quantities],
         "not_identified": [q.key for q in res.quantities
                            if not q.identified and q.declared[0] < q.declared[1]
-                           and not q.key.startswith("disturbance")],
+                           and not q.key.startswith(("disturbance",
+                                                     "friction.coulomb_extra"))],
         "envelope_width": {"unit": unit, "calibration_logs": _width_table(cal, cfg.joints),
                            "hold_out_logs": _width_table(hold, cfg.joints) if hold else None},
         "false_alarms": {
@@ -273,14 +278,18 @@ def markdown(data: dict[str, Any], figures: list[str]) -> str:
                   "Spans far beyond the fitted model: " + (
                       "excluded from the fit" if o["outliers"] == "exclude" else
                       "kept in level 1 (`--outliers keep`), left out of level 2")
-                  + ". *Declared alarm*: the declared config's detector leaves its envelope "
-                  "there too.", "",
-                  "| log | start [s] | end [s] | samples | joints | sigma | declared alarm |",
-                  "|---|---|---|---|---|---|---|"]
+                  + ". *Declared alarm*: the declared config's filtered envelope does not "
+                  "contain the signal there. *Calibrated alarm*: the calibrated detector "
+                  "raises an event there (a contact); a span without one is only excluded "
+                  "from the fit.", "",
+                  "| log | start [s] | end [s] | samples | joints | sigma | declared alarm "
+                  "| calibrated alarm |", "|---|---|---|---|---|---|---|---|"]
+        yes_no = {True: "yes", False: "no", None: "not replayed"}
         for s in data["outliers"]:
             lines.append(f"| `{s['log']}` | {s['t_start']:.3f} | {s['t_end']:.3f} | "
                          f"{s['samples']} | {', '.join(s['joints'])} | {s['score']:.0f} | "
-                         f"{'yes' if s['declared_exceeded'] else 'no'} |")
+                         f"{yes_no[s['declared_exceeded']]} | "
+                         f"{yes_no[s['calibrated_alarm']]} |")
     lines += ["", f"## Envelope width per joint (filtered, mean, {u})", "",
               "| joint | declared | calibrated | ratio |" +
               (" hold-out declared | hold-out calibrated |" if data["envelope_width"]

@@ -222,6 +222,14 @@ def test_collision_in_calibration_log_is_flagged(sim: dict[str, object],
     events = _events(out, sim["coll"])  # type: ignore[arg-type]
     for c in sim["collisions"]:  # type: ignore[attr-defined]
         assert any(e.t_start <= c.t_end and e.t_end >= c.t_start for e in events)
+    # (d) the spans of the collisions are the ones reported as flagged by that detector
+    from iacli.calibration.evaluate import compare, flagged_spans
+
+    comps = compare(cfg, load_config(out), [(sim["coll"], "calibration")])  # type: ignore[arg-type, list-item]
+    flags = flagged_spans(res.outliers, comps)
+    for c in sim["collisions"]:  # type: ignore[attr-defined]
+        assert any(f and s.t_start <= c.t_end and s.t_end >= c.t_start
+                   for s, f in zip(res.outliers, flags, strict=True)), c
     # keeping them: the declared box does not explain them (exit 2) ...
     with pytest.raises(CalibrationError, match="declared box does not explain the logs"):
         calibrate(cfg, [sim["free1"], sim["coll"]],  # type: ignore[arg-type, list-item]
@@ -439,3 +447,143 @@ def test_a_log_without_finite_envelope_is_an_error(tmp_path: Path, torque_cfg: P
     bad.write_text("\n".join(lines) + "\n")
     with pytest.raises(LogError, match=r"allbad\.csv: no usable samples"):
         calibrate(load_config(torque_cfg), [good, bad])
+
+
+# --------------------------------------------------------------------------- guarantees
+
+
+class _Bands:
+    """Block sink: every checked sample's (index, upper - lower)."""
+
+    def __init__(self) -> None:
+        self.idx: list[np.ndarray] = []
+        self.width: list[np.ndarray] = []
+
+    def push(self, block: object) -> None:
+        b = block  # DetectedBlock
+        chk = b.checked if b.checked is not None else np.ones(b.t.size, bool)  # type: ignore[attr-defined]
+        self.idx.append(b.index[chk])  # type: ignore[attr-defined]
+        self.width.append((b.upper - b.lower)[chk])  # type: ignore[attr-defined]
+
+    def by_index(self) -> dict[int, np.ndarray]:
+        idx = np.concatenate(self.idx)
+        w = np.concatenate(self.width)
+        return {int(i): w[k] for k, i in enumerate(idx)}
+
+
+def _widths(cfg_path: Path, log: Path, form: str) -> dict[int, np.ndarray]:
+    cfg = load_config(cfg_path)
+    sink = _Bands()
+    Detector(build_model(cfg), form=form).run(open_log(log, log_spec(cfg)), (sink,))
+    return sink.by_index()
+
+
+def _inside(q: object) -> bool:
+    lo, hi = q.declared  # type: ignore[attr-defined]
+    c_lo, c_hi = q.calibrated  # type: ignore[attr-defined]
+    return bool(lo <= c_lo <= c_hi <= hi)
+
+
+@pytest.mark.parametrize("form", ["momentum", "per_sample"])
+@pytest.mark.parametrize("mode,seed", [("vertex", 31), ("random", 32)])
+def test_guarantees_on_exact_logs(tmp_path: Path, torque_cfg: Path, form: str, mode: str,
+                                  seed: int) -> None:
+    """(a) never wider than declared at any sample of the calibration log, (b) every
+    calibrated quantity inside its declared interval, (c) the per-sample term inside the
+    declared one; the truth inside; no false alarm."""
+    log, tp = _exact_log(tmp_path, torque_cfg, mode, seed, duration=5.0)
+    res = calibrate(load_config(torque_cfg), [log], CalibrationOptions(form=form))
+    assert res.form == form
+    assert _truth_inside(res, tp, torque_cfg) == []
+    outside = [q.key for q in res.quantities if not _inside(q)]
+    assert outside == []
+    keys = {q.key.split(".")[0] for q in res.quantities}
+    assert {"disturbance", "friction"} <= keys
+    out = tmp_path / "cal.yaml"
+    out.write_text(dump_config(res.config, out))
+    assert _events(out, log) == []
+    before, after = _widths(torque_cfg, log, form), _widths(out, log, form)
+    assert before.keys() == after.keys() and len(before) > 2000
+    worst = max(float(np.max(after[i] - before[i] * (1 + 1e-9) - 1e-12)) for i in before)
+    assert worst <= 0.0, worst
+    ratio = (np.mean([after[i] for i in before], axis=0)
+             / np.mean([before[i] for i in before], axis=0))
+    assert np.all(ratio < 1.0), ratio
+
+
+def test_momentum_rows_are_the_default_and_need_no_acceleration(tmp_path: Path,
+                                                                 torque_cfg: Path) -> None:
+    """The momentum rows use positions, velocities and effort only: zeroing the log's
+    desired accelerations (the per-sample rows' acceleration source) changes nothing."""
+    log, tp = _exact_log(tmp_path, torque_cfg, "random", 33, duration=4.0)
+    text = log.read_text()
+    head = next(i for i, ln in enumerate(text.splitlines()) if not ln.startswith("#"))
+    lines = text.splitlines()
+    cols = lines[head].split(",")
+    acc = [k for k, c in enumerate(cols) if c.endswith("/desired_acceleration")]
+    assert acc
+    for r in range(head + 1, len(lines)):
+        parts = lines[r].split(",")
+        for k in acc:
+            parts[k] = "0"
+        lines[r] = ",".join(parts)
+    zero = tmp_path / "zero_acc.csv"
+    zero.write_text("\n".join(lines) + "\n")
+    res = calibrate(load_config(torque_cfg), [zero])
+    assert res.form == "momentum"
+    assert _truth_inside(res, tp, torque_cfg) == []
+    ref = calibrate(load_config(torque_cfg), [log])
+    assert [(q.key, q.calibrated) for q in res.quantities] == [
+        (q.key, q.calibrated) for q in ref.quantities]
+    per = calibrate(load_config(torque_cfg), [log], CalibrationOptions(form="per_sample"))
+    assert [(q.key, q.calibrated) for q in per.quantities] != [
+        (q.key, q.calibrated) for q in ref.quantities]
+
+
+def test_level1_too_small_a_declared_term_is_an_error(tmp_path: Path, torque_cfg: Path
+                                                      ) -> None:
+    log, _ = _exact_log(tmp_path, torque_cfg, "random", 34, duration=4.0)
+    cfg = load_config(torque_cfg)
+    small = replace(cfg, terms=replace(cfg.terms, disturbance=tuple(
+        Interval(-0.01, 0.01) for _ in cfg.joints), coulomb_extra=tuple(
+        Interval(-0.01, 0.01) for _ in cfg.joints)))
+    with pytest.raises(CalibrationError, match=r"declared box does not explain the logs: "
+                       r"arm_\d_joint needs coulomb_extra \+ disturbance \[.*declared "
+                       r"\[-0.02, 0.02\]"):
+        calibrate(small, [log], CalibrationOptions(level=1))
+    fit = calibrate(small, [log], CalibrationOptions(level=1, noise="fit"))
+    assert any("outside the declared interval (--noise fit)" in w for w in fit.warnings)
+
+
+def test_level1_friction_stays_in_the_declared_box(tmp_path: Path, torque_cfg: Path) -> None:
+    log, _ = _exact_log(tmp_path, torque_cfg, "random", 35, duration=4.0)
+    cfg = load_config(torque_cfg)
+    with pytest.raises(CalibrationError, match="--form per_sample"):
+        calibrate(cfg, [log], CalibrationOptions(level=1, friction=True))
+    res = calibrate(cfg, [log], CalibrationOptions(level=1, friction=True,
+                                                   form="per_sample"))
+    fr = [q for q in res.quantities if q.key.startswith(("friction.viscous",
+                                                         "friction.coulomb."))]
+    assert len(fr) == 2 * cfg.n
+    assert [q.key for q in fr if not _inside(q)] == []
+
+
+def test_outlier_messages_say_what_the_calibrated_detector_does() -> None:
+    from iacli.calibration.calibrate import outlier_messages
+    from iacli.calibration.evaluate import flagged_spans
+    from iacli.calibration.identify import OutlierSpan
+
+    spans = [OutlierSpan("a.csv", 1.0, 1.2, 50, ("j1",), 20.0, True),
+             OutlierSpan("a.csv", 3.0, 3.1, 20, ("j2",), 9.0, False)]
+
+    from types import SimpleNamespace
+
+    event = SimpleNamespace(t_start=1.15, t_end=1.4)
+    comp = SimpleNamespace(path="a.csv", role="calibration",
+                           after=SimpleNamespace(events=[event]))
+    flags = flagged_spans(spans, [comp])  # type: ignore[list-item]
+    assert flags == [True, False]
+    msgs = outlier_messages(spans, "exclude", flags)
+    assert "the calibrated detector flags it" in msgs[0]
+    assert "does not flag it" in msgs[1] and "flags it (a contact" not in msgs[1]
+    assert all("flags" not in m for m in outlier_messages(spans, "exclude"))

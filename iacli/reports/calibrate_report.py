@@ -74,8 +74,10 @@ def calibrated_yaml(res: CalibrationResult, out: Path, logs: list[Path]) -> str:
             continue
         if len(qs) == 1:
             q = qs[0]
-            tag = "" if q.identified or key.startswith("disturbance") else ", not identified"
-            notes[key] = f"calibrated{tag}; declared {_fiv(*q.declared)}"
+            joint = key.startswith(("disturbance", "friction.coulomb_extra"))
+            tag = "" if q.identified or joint else ", not identified"
+            notes[key] = f"calibrated{tag}; declared {_fiv(*q.declared)}" + (
+                " (sized with coulomb_extra + disturbance as one term)" if joint else "")
         else:
             ids = [q.key.split(".")[-1] for q in qs if q.identified]
             notes[key] = ("calibrated (" + (", ".join(ids) + " identified" if ids
@@ -143,6 +145,8 @@ def report_dict(res: CalibrationResult, comps: list[Comparison], inputs: dict[st
         "level1": {
             "per_sample_term_needed_Nm": dict(zip(cfg.joints, res.level1.needed.tolist(),
                                                   strict=True)),
+            "per_sample_term_Nm": dict(zip(cfg.joints, res.level1.total.tolist(),
+                                           strict=True)),
             "tightest_mean_width_Nm": dict(zip(cfg.joints, res.level1.width.tolist(),
                                                strict=True)),
             "linear_programs": res.level1.lp_count},
@@ -333,15 +337,14 @@ def summary_table(data: dict[str, Any]) -> str:
         lines.append(f"  false alarms, held-out logs:    {fa['hold_out_logs']['before']} "
                      f"declared -> {fa['hold_out_logs']['after']} calibrated")
     lines.append(f"  {'joint':<16} {'width declared':>15} {'calibrated':>11} {'ratio':>6}  "
-                 f"disturbance [N·m]")
-    dist = {q["key"].split(".", 1)[1]: q["calibrated"] for q in data["quantities"]
-            if q["key"].startswith("disturbance.")}
+                 f"coulomb_extra + disturbance [N·m]")
+    dist = data["level1"]["per_sample_term_Nm"]
     for j, v in data["envelope_width"]["calibration_logs"].items():
         d = dist.get(j, [float("nan")] * 2)
         lines.append(f"  {j:<16} {v['before']:>11.4g} {u:<3} {v['after']:>11.4g} "
                      f"{v['ratio']:>6.3f}  [{d[0]:.4g}, {d[1]:.4g}]")
     ident = [q for q in data["quantities"] if q["identified"]
-             and not q["key"].startswith("disturbance")]
+             and not q["key"].startswith(("disturbance", "friction.coulomb_extra"))]
     if ident:
         lines.append("  identified: " + ", ".join(
             f"{short_key(q['key'])} {_disp(*q['calibrated'])}" for q in ident[:12])

@@ -66,3 +66,40 @@ def test_bump_caught(model: Any, joint: int, sign: float) -> None:
     assert ur.caught(det, chunk, joint, float(chunk.t[0]) + 2.0, 0.0) is None
     delay = ur.caught(det, chunk, joint, float(chunk.t[0]) + 2.0, sign * 120.0)
     assert delay is not None and delay < 0.5
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The guess box calibrated on no_torque.csv (momentum rows, declared noise bound)."""
+    from iacli.calibration import calibrate
+    from iacli.config_write import dump_config
+    from iacli.logs.write import write_log
+
+    tmp = tmp_path_factory.mktemp("ur10_cal")
+    urdf = ur.ur10_urdf()
+    assert urdf is not None
+    cfg = load_config(ur.write_config(tmp, urdf))
+    log = tmp / "no_torque.csv"
+    write_log(log, ur.read_log(DATA / "no_torque.csv"), cfg.joints, "csv")
+    res = calibrate(cfg, [log])
+    out = tmp / "cal.yaml"
+    out.write_text(dump_config(res.config, out), encoding="utf-8")
+    return {"res": res, "declared": build_model(cfg), "after": build_model(load_config(out))}
+
+
+def test_calibration_on_real_logs(calibrated: dict[str, Any]) -> None:
+    """Calibrated on one real log: no event on the other, never looser, narrower on every
+    joint (measured: 0.65 / 0.74 / 0.67 / 0.46 / 0.49 / 0.51 of the declared width on
+    3times.csv)."""
+    res = calibrated["res"]
+    assert res.form == "momentum"
+    assert all(q.declared[0] <= q.calibrated[0] <= q.calibrated[1] <= q.declared[1]
+               for q in res.quantities)
+    assert sum(q.identified for q in res.quantities) >= 10
+    for name in ur.LOGS:
+        chunk = ur.read_log(DATA / name)
+        before = ur.run(Detector(calibrated["declared"]), chunk)
+        after = ur.run(Detector(calibrated["after"]), chunk)
+        assert after.events == [], name
+        ratio = np.array(after.width_mean) / np.array(before.width_mean)
+        assert np.all(ratio < 0.8), (name, ratio)

@@ -436,7 +436,11 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     data, fm = prep.data, prep.fm
     warnings.extend(prep.warnings)
     use = fm.use.copy()
+    log.info("calibrate: %s rows of %d samples x %d joints, %d unknowns (%.1f s)", form.name,
+             int(use.sum()), cfg.n, fm.p, time.perf_counter() - t0)
     theta, c, excl, spans, sigma = _screen(fm, data, cfg, opt, prep.outside, warnings)
+    log.info("calibrate: %d outlier span(s), %d samples (%.1f s)", len(spans),
+             int((use & excl).sum()), time.perf_counter() - t0)
     # level 2 never fits flagged rows (rows the declared box cannot explain would make it
     # infeasible); --outliers keep applies to level 1
     fit2 = use & ~excl
@@ -453,6 +457,8 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
         l2 = level2(fm, fit2, theta, c, opt.margin, opt.noise, prep.declared_noise, cfg.joints)
         warnings.extend(l2.warnings)
         new_cfg, quantities = _apply_level2(cfg, fm, l2)
+        log.info("calibrate: level 2, %d LPs, %d working rows (%.1f s)", l2.lp_count,
+                 l2.working_rows, time.perf_counter() - t0)
     elif opt.level == 2:
         warnings.append("level 2: the config declares no uncertain body parameter or "
                         "friction interval; only the disturbance is calibrated")
@@ -461,6 +467,7 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
                        zip(cfg.terms.viscous, cfg.terms.coulomb, strict=True)])
     l1 = level1(form.level1_rows(new_model, data, fit_rows, opt.friction), cfg.joints,
                 opt.margin, bounds if opt.friction else None)
+    log.info("calibrate: level 1, %d LPs (%.1f s)", l1.lp_count, time.perf_counter() - t0)
     _check_level1(cfg, l1, opt, warnings)
     new_cfg = _apply_level1(cfg, new_cfg, l1, opt, quantities)
     return CalibrationResult(new_cfg, cfg, opt, data, int(fm.use.sum()),

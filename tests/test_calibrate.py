@@ -587,3 +587,25 @@ def test_outlier_messages_say_what_the_calibrated_detector_does() -> None:
     assert "the calibrated detector flags it" in msgs[0]
     assert "does not flag it" in msgs[1] and "flags it (a contact" not in msgs[1]
     assert all("flags" not in m for m in outlier_messages(spans, "exclude"))
+
+
+def test_excitation_rank_and_unexcited() -> None:
+    """Three columns: one moves joint 0 by 10 N·m, one never moves anything, one is the
+    first's copy: rank 1 of 3, the empty column unexcited, the copy a weak combination."""
+    from iacli.calibration.excitation import excitation
+    from iacli.calibration.regression import Column, FilteredModel
+
+    rng = np.random.default_rng(1)
+    t, n = 400, 2
+    x = rng.uniform(-1, 1, t)
+    fric = np.stack([10 * x, np.zeros(t), 10 * x], axis=1)
+    cols = [Column(f"c{k}", "viscous", -1, 0, 0.0, 2.0) for k in range(3)]
+    fm = FilteredModel(cols, (), 0, np.zeros((t, n, 0)), fric, np.array([0, 0, 0]),
+                       np.zeros((t, n)), np.zeros((t, n)), np.zeros((t, n)),
+                       np.ones(t, bool))
+    exc = excitation(fm, np.ones(t, bool), np.array([1.0, 1.0]), ("j0", "j1"))
+    assert exc.rank == 1 and exc.columns == 3
+    assert exc.unexcited() == ["c1"]
+    assert exc.swing["c0"] == pytest.approx(10 * np.abs(x).max())
+    assert exc.joint["c0"] == "j0"
+    assert any({"c0", "c2"} <= set(w) for w in exc.weak)

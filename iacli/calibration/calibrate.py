@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.calibration.data import CalibrationData, collect
+from iacli.calibration.excitation import Excitation, excitation
 from iacli.calibration.forms import FORMS, FRICTION_NEEDS_PER_SAMPLE, row_form
 from iacli.calibration.identify import (
     NOISE_MODES,
@@ -125,6 +126,8 @@ class CalibrationResult:
     warnings: list[str] = field(default_factory=list)
     form: str = "momentum"
     """The rows identified on (``momentum`` or ``per_sample``)."""
+    excitation: Excitation | None = None
+    """What the logs can determine (:mod:`iacli.calibration.excitation`)."""
     flagged: list[bool] | None = None
     """Per outlier span: the calibrated detector raises an event there (set by the CLI
     after replaying the logs, :func:`~iacli.calibration.evaluate.flagged_spans`)."""
@@ -468,9 +471,14 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     l1 = level1(form.level1_rows(new_model, data, fit_rows, opt.friction), cfg.joints,
                 opt.margin, bounds if opt.friction else None)
     log.info("calibrate: level 1, %d LPs (%.1f s)", l1.lp_count, time.perf_counter() - t0)
+    rows = fit2 if fit2.any() else use
+    noise = (l2.rho if l2 is not None and opt.noise == "fit" else 0.5 * np.asarray(
+        prep.declared_noise[1] - prep.declared_noise[0])[rows].max(axis=0))
+    exc = excitation(fm, rows, noise + np.asarray(fm.e_hi)[rows].mean(axis=0), cfg.joints)
     _check_level1(cfg, l1, opt, warnings)
     new_cfg = _apply_level1(cfg, new_cfg, l1, opt, quantities)
     return CalibrationResult(new_cfg, cfg, opt, data, int(fm.use.sum()),
                              int((use & excl).sum()) if opt.outliers == "exclude" else 0,
                              prep.dropped, spans, sigma.tolist(), quantities, l1, l2,
-                             identifiable, time.perf_counter() - t0, warnings, form.name)
+                             identifiable, time.perf_counter() - t0, warnings, form.name,
+                             excitation=exc)

@@ -87,6 +87,16 @@ def calibrated_yaml(res: CalibrationResult, out: Path, logs: list[Path]) -> str:
     return dump_config(res.config, out, header=header, notes=notes)
 
 
+def _identifiability(res: CalibrationResult) -> dict[str, Any]:
+    exc = res.excitation
+    assert exc is not None
+    return {"rank": exc.rank, "free_unknowns": exc.columns,
+            "noise_level_Nm": dict(zip(res.declared.joints, exc.noise.tolist(), strict=True)),
+            "swing_Nm": exc.swing, "largest_on_joint": exc.joint,
+            "unexcited": exc.unexcited(), "weak_combinations": exc.weak,
+            "singular_values_in_noise_levels": exc.singular}
+
+
 def _width_table(comps: list[Comparison], joints: tuple[str, ...]) -> dict[str, Any]:
     tot = sum(c.after.samples for c in comps)
     out: dict[str, Any] = {}
@@ -150,6 +160,7 @@ def report_dict(res: CalibrationResult, comps: list[Comparison], inputs: dict[st
             "tightest_mean_width_Nm": dict(zip(cfg.joints, res.level1.width.tolist(),
                                                strict=True)),
             "linear_programs": res.level1.lp_count},
+        "identifiability": None if res.excitation is None else _identifiability(res),
         "quantities": [{"key": q.key, "unit": q.unit, "declared": list(q.declared),
                         "calibrated": list(q.calibrated), "identified": q.identified}
                        for q in res.quantities],
@@ -307,6 +318,23 @@ def markdown(data: dict[str, Any], figures: list[str]) -> str:
         if hold:
             row += f" {hold[j]['before']:.4g} | {hold[j]['after']:.4g} |"
         lines.append(row)
+    ident = data.get("identifiability")
+    if ident:
+        lines += ["", "## What the logs determine", "",
+                  f"The filtered regressor has rank {ident['rank']} of {ident['free_unknowns']}"
+                  " free unknowns at the noise level (parameter combinations that, moved across"
+                  " half their declared range, change the filtered torque by more than the "
+                  "noise, RMS)."]
+        if ident["unexcited"]:
+            lines += ["", "Not excited by these logs (their largest torque stays below the "
+                      "noise level; move that joint faster or over a wider range):", ""]
+            lines += [f"- `{k}`: at most {ident['swing_Nm'][k]:.3g} N·m, on "
+                      f"{ident['largest_on_joint'][k]}" for k in ident["unexcited"]]
+        if ident["weak_combinations"]:
+            lines += ["", "Combinations the logs leave undetermined (largest columns): "
+                      + "; ".join(", ".join(f"`{c}`" for c in w)
+                                  for w in ident["weak_combinations"][:6])
+                      + (" ..." if len(ident["weak_combinations"]) > 6 else "")]
     lines += ["", "## Calibrated quantities", "",
               "| key | unit | declared | calibrated | identified |", "|---|---|---|---|---|"]
     for q in data["quantities"]:
@@ -349,6 +377,11 @@ def summary_table(data: dict[str, Any]) -> str:
         lines.append("  identified: " + ", ".join(
             f"{short_key(q['key'])} {_disp(*q['calibrated'])}" for q in ident[:12])
             + (" ..." if len(ident) > 12 else ""))
+    ident_d = data.get("identifiability")
+    if ident_d:
+        lines.append(f"  determined by the logs: rank {ident_d['rank']} of "
+                     f"{ident_d['free_unknowns']} unknowns, {len(ident_d['unexcited'])} not "
+                     "excited (report.md: what the logs determine)")
     if data["not_identified"]:
         lines.append(f"  not identified ({len(data['not_identified'])}): "
                      + ", ".join(short_key(k) for k in data["not_identified"][:8])

@@ -48,6 +48,17 @@ def test_outputs(run: tuple[Path, dict[str, object], str]) -> None:
     assert all(v["after"] < v["before"] for v in widths.values())
     # the held-out log has the two collisions: still found with the calibrated box
     assert data["false_alarms"]["hold_out_logs"]["after"] == 2  # type: ignore[index]
+    assert data["options"]["form"] == "momentum"  # type: ignore[index]
+    ident = data["identifiability"]
+    assert isinstance(ident, dict) and 0 <= ident["rank"] <= ident["free_unknowns"]
+    assert set(ident["unexcited"]) <= set(ident["swing_Nm"])
+    term = data["level1"]["per_sample_term_Nm"]  # type: ignore[index]
+    for q in data["quantities"]:  # type: ignore[attr-defined]
+        lo, hi = q["declared"]
+        assert lo <= q["calibrated"][0] <= q["calibrated"][1] <= hi, q
+    assert set(term) == set(load_config(GUESS).joints)
+    md = (rep / "report.md").read_text()
+    assert "## What the logs determine" in md
 
 
 def test_table_output(tmp_path: Path) -> None:

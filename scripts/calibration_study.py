@@ -65,6 +65,8 @@ def ur5_config(tmp: Path) -> Path:
                      "zero_velocity_band": {"all": [-0.01, 0.01]}},
         "disturbance": {"all": [-3.0, 3.0]},
         "acceleration_error": {"all": [-0.2, 0.2]},
+        # the simulator's velocity noise (2e-4 rad/s) plus rounding: the momentum form's
+        "velocity_error": {"all": 2.1e-4},
         "uncertainty": {"payload": {"name": "gripper", "link": "tool0", "mass": [0.0, 5.0],
                                     "com": {"z": [0.0, 0.1]}}},
         "detection": {"signal": "torque", "filter": {"type": "lowpass", "cutoff_hz": 10}},

@@ -26,6 +26,7 @@ from iacli.config import Interval, load_config
 from iacli.config_write import dump_config, fnum
 from iacli.detection.detector import Detector, log_spec
 from iacli.dynamics.model import build_model
+from iacli.errors import LogError
 from iacli.logs import open_log
 from iacli.logs.base import LogChunk
 from iacli.logs.write import write_log
@@ -373,7 +374,7 @@ def test_non_finite_rows_dropped_as_detect_does(tmp_path: Path, torque_cfg: Path
     bad.write_text("\n".join(lines) + "\n")
     res = calibrate(load_config(torque_cfg), [bad])
     assert res.dropped == 2
-    assert any("non-finite momentum row(s) dropped" in w or "non-finite momentum row dropped" in w
+    assert any("non-finite momentum row dropped" in w
                for w in res.warnings), res.warnings
     out = tmp_path / "cal.yaml"
     out.write_text(dump_config(res.config, out))
@@ -609,3 +610,53 @@ def test_excitation_rank_and_unexcited() -> None:
     assert exc.swing["c0"] == pytest.approx(10 * np.abs(x).max())
     assert exc.joint["c0"] == "j0"
     assert any({"c0", "c2"} <= set(w) for w in exc.weak)
+
+
+def test_level1_uses_the_declared_term_when_it_explains_the_logs(tmp_path: Path,
+                                                                  torque_cfg: Path) -> None:
+    """A box whose declared detector has no false alarm on the log: level 1 must not stop
+    with "does not explain" because the narrowest term happens to lie outside the declared
+    one (a lopsided envelope: the term is searched inside the declared one)."""
+    small = tmp_path / "small.yaml"
+    small.write_text(torque_cfg.read_text().replace("disturbance: {all: [-3.0, 3.0]}",
+                                                    "disturbance: {all: [-1.0, 1.0]}"))
+    cfg = load_config(small)
+    for seed in (40, 42, 44):
+        log, _ = _exact_log(tmp_path, torque_cfg, "vertex", seed, duration=4.0,
+                            dist_frac=0.3, name=f"lop{seed}.csv")
+        assert _events(small, log) == []
+        res = calibrate(cfg, [log], CalibrationOptions(level=1))
+        assert [q.key for q in res.quantities if not _inside(q)] == []
+
+
+def test_logs_are_read_as_the_detector_reads_them(tmp_path: Path, torque_cfg: Path) -> None:
+    """Momentum rows: no first sample dropped for a missing derivative (no desired
+    acceleration logged); a log without velocities resolves to the per-sample form, as in
+    detect, and --form momentum on it says why it cannot."""
+    log, _ = _exact_log(tmp_path, torque_cfg, "random", 36, duration=3.0)
+    text = log.read_text().splitlines()
+    head = next(i for i, ln in enumerate(text) if not ln.startswith("#"))
+    cols = text[head].split(",")
+
+    def without(suffix: str, fill: str | None, name: str) -> Path:
+        keep = [k for k, c in enumerate(cols) if fill is not None or not c.endswith(suffix)]
+        out = []
+        for ln in text[head:]:
+            parts = ln.split(",")
+            if fill is not None:
+                parts = [fill if cols[k].endswith(suffix) and ln is not text[head] else v
+                         for k, v in enumerate(parts)]
+            out.append(",".join(parts[k] for k in keep))
+        p = tmp_path / name
+        p.write_text("\n".join(out) + "\n")
+        return p
+
+    no_acc = without("/desired_acceleration", None, "no_acc.csv")
+    cfg = load_config(torque_cfg)
+    res = calibrate(cfg, [no_acc])
+    rows = len(text) - head - 1
+    assert res.form == "momentum" and res.data.size == rows
+    no_vel = without("/velocity", "", "no_vel.csv")
+    assert calibrate(cfg, [no_vel]).form == "per_sample"
+    with pytest.raises(LogError, match="momentum rows need measured velocities"):
+        calibrate(cfg, [no_vel], CalibrationOptions(form="momentum"))

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from iacli.calibration.data import CalibrationData, collect
 from iacli.calibration.excitation import Excitation, excitation
-from iacli.calibration.forms import FORMS, FRICTION_NEEDS_PER_SAMPLE, row_form
+from iacli.calibration.forms import FORMS, FRICTION_NEEDS_PER_SAMPLE, resolve_form, row_form
 from iacli.calibration.identify import (
     NOISE_MODES,
     Level1,
@@ -326,28 +326,18 @@ def _split_per_sample(total: FloatArray, ce: tuple[Interval, ...],
     return ce_out, d_out
 
 
-def _check_level1(cfg: Config, l1: Level1, opt: CalibrationOptions, warnings: list[str]
-                  ) -> None:
-    """Guarantee of the declared noise bound: the per-sample term the data need lies in the
-    declared ``coulomb_extra + disturbance`` (else the declared box does not explain the
-    logs: exit 2); the margin never widens it beyond the declared one. ``noise: fit``:
-    outside is allowed, with a warning."""
+def _check_level1(cfg: Config, l1: Level1, warnings: list[str]) -> None:
+    """``--noise fit``: a per-sample term outside the declared one is allowed, with a
+    warning (with ``--noise declared`` level 1 keeps it inside or fails)."""
     for j, name in enumerate(cfg.joints):
         c, d = cfg.terms.coulomb_extra[j], cfg.terms.disturbance[j]
         lo, hi = c.lo + d.lo, c.hi + d.hi
         need = l1.needed[j]
-        tol = 1e-6 * max(1.0, hi - lo, abs(lo), abs(hi))
-        if need[0] < lo - tol or need[1] > hi + tol:
-            what = (f"{name} needs coulomb_extra + disturbance [{need[0]:.4g}, "
-                    f"{need[1]:.4g}] N·m, declared [{lo:.4g}, {hi:.4g}]")
-            if opt.noise == "declared":
-                raise CalibrationError(
-                    f"calibrate: the declared box does not explain the logs: {what}. Widen "
-                    "disturbance, check the logs for contacts, or run with --noise fit")
-            warnings.append(f"level 1: {what}: calibrated outside the declared interval "
+        if need[0] < lo or need[1] > hi:
+            warnings.append(f"level 1: {name} needs coulomb_extra + disturbance "
+                            f"[{need[0]:.4g}, {need[1]:.4g}] N·m, declared [{lo:.4g}, "
+                            f"{hi:.4g}]: calibrated outside the declared interval "
                             "(--noise fit)")
-        elif opt.noise == "declared":
-            l1.total[j] = [max(lo, float(l1.total[j, 0])), min(hi, float(l1.total[j, 1]))]
 
 
 def _apply_level1(cfg: Config, new_cfg: Config, l1: Level1, opt: CalibrationOptions,
@@ -426,11 +416,13 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     t0 = time.perf_counter()
     opt = options or CalibrationOptions()
     validate_options(opt)
-    form = row_form(cfg, opt.form, opt.method)
-    if opt.friction and form.name == "momentum":
+    if opt.friction and resolve_form(cfg, opt.form) == "momentum":
         raise CalibrationError(FRICTION_NEEDS_PER_SAMPLE)
     model = build_model(cfg)
-    data = collect(model, logs)
+    data = collect(model, logs, resolve_form(cfg, opt.form))
+    form = row_form(data.form, opt.method)
+    if opt.friction and form.name == "momentum":
+        raise CalibrationError(FRICTION_NEEDS_PER_SAMPLE)
     warnings: list[str] = []
     for lg in data.logs:
         for w in [*lg.result.log.warnings, *lg.result.warnings]:
@@ -468,14 +460,17 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     new_model = build_model(new_cfg) if new_cfg is not cfg else model
     bounds = np.array([[[v.lo, v.hi], [k.lo, k.hi]] for v, k in
                        zip(cfg.terms.viscous, cfg.terms.coulomb, strict=True)])
+    term = np.array([[c.lo + d.lo, c.hi + d.hi] for c, d in
+                     zip(cfg.terms.coulomb_extra, cfg.terms.disturbance, strict=True)])
     l1 = level1(form.level1_rows(new_model, data, fit_rows, opt.friction), cfg.joints,
-                opt.margin, bounds if opt.friction else None)
+                opt.margin, bounds if opt.friction else None,
+                term if opt.noise == "declared" else None)
     log.info("calibrate: level 1, %d LPs (%.1f s)", l1.lp_count, time.perf_counter() - t0)
     rows = fit2 if fit2.any() else use
     noise = (l2.rho if l2 is not None and opt.noise == "fit" else 0.5 * np.asarray(
         prep.declared_noise[1] - prep.declared_noise[0])[rows].max(axis=0))
     exc = excitation(fm, rows, noise + np.asarray(fm.e_hi)[rows].mean(axis=0), cfg.joints)
-    _check_level1(cfg, l1, opt, warnings)
+    _check_level1(cfg, l1, warnings)
     new_cfg = _apply_level1(cfg, new_cfg, l1, opt, quantities)
     return CalibrationResult(new_cfg, cfg, opt, data, int(fm.use.sum()),
                              int((use & excl).sum()) if opt.outliers == "exclude" else 0,

@@ -67,6 +67,11 @@ class CalibrationData:
     def size(self) -> int:
         return int(self.t.shape[0])
 
+    @property
+    def form(self) -> str:
+        """The envelope form the logs were read for (``momentum`` or ``per_sample``)."""
+        return self.logs[0].result.form if self.logs else "per_sample"
+
     def segments(self) -> list[tuple[int, int, FloatArray]]:
         """Every continuous segment as ``(start, stop, h)``."""
         return [(a, b, lg.h) for lg in self.logs for a, b in lg.segments]
@@ -127,12 +132,16 @@ def torque_constant(cfg: Config) -> FloatArray | None:
     return np.array([iv.lo for iv in tpa])
 
 
-def collect(model: RobotModel, paths: list[Path]) -> CalibrationData:
-    """Read every log (raises :class:`~iacli.errors.LogError` for an unusable one)."""
+def collect(model: RobotModel, paths: list[Path], form: str = "per_sample"
+            ) -> CalibrationData:
+    """Read every log exactly as the detector in ``form`` would (``auto``: resolved per
+    log as the detector does: momentum when the log carries measured velocities); every
+    log must resolve to the same form (:attr:`CalibrationData.form`). Raises
+    :class:`~iacli.errors.LogError` for an unusable log."""
     from iacli.logs import open_log
 
     cfg = model.config
-    det = Detector(model, "exact", jobs=1, form="per_sample")
+    det = Detector(model, "exact", jobs=1, form=form)
     k = torque_constant(cfg)
     parts: dict[str, list[FloatArray]] = {f: [] for f in ("t", "q", "qd", "qdd", "tau")}
     logs: list[LogSamples] = []
@@ -151,8 +160,11 @@ def collect(model: RobotModel, paths: list[Path]) -> CalibrationData:
             parts["tau"].append(b.effort * k if k is not None else b.effort)
             row += b.t.size
         if row == start:
+            why = (": the momentum rows need measured velocities (--form per_sample "
+                   "differentiates positions)" if res.form == "momentum"
+                   and res.skipped.get("non-finite position or velocity") else "")
             raise LogError(f"{reader.report.path}: no usable samples (read "
-                           f"{reader.report.samples})")
+                           f"{reader.report.samples}){why}")
         fs = float(res.filter.get("sample_rate_hz", 0.0))   # the detector's own rate
         if not fs > 0:
             raise LogError(f"{reader.report.path}: the log needs at least 2 samples with "
@@ -161,7 +173,13 @@ def collect(model: RobotModel, paths: list[Path]) -> CalibrationData:
         segs = [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
         h = impulse_response(cfg.detection.filter, fs)
         logs.append(LogSamples(reader.report.path, res, start, row, segs, fs, h))
-        log.info("%s: %d samples, %d segments, %.1f Hz", reader.report.path, row - start,
-                 len(segs), fs)
+        log.info("%s: %d samples, %d segments, %.1f Hz, %s form", reader.report.path,
+                 row - start, len(segs), fs, res.form)
+    forms = {lg.result.form for lg in logs}
+    if len(forms) > 1:
+        raise LogError("the logs resolve to different envelope forms ("
+                       + ", ".join(f"{lg.path}: {lg.result.form}" for lg in logs)
+                       + "; momentum needs measured velocities): calibrate them separately "
+                       "or give --form")
     arr = {f: np.concatenate(v) for f, v in parts.items()}
     return CalibrationData(arr["t"], arr["q"], arr["qd"], arr["qdd"], arr["tau"], logs)

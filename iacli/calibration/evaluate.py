@@ -3,6 +3,7 @@ the calibration logs and on held-out logs (``iacli calibrate --hold-out``)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,7 +51,12 @@ def compare(before: Config, after: Config, logs: list[tuple[Path, str]],
 
 def flagged_spans(spans: list[OutlierSpan], comps: list[Comparison]) -> list[bool]:
     """Per outlier span of the calibration logs: does the calibrated detector raise an
-    event overlapping it (``comps``: :func:`compare` of the same logs)?"""
+    event from its first flagged row to the end of its excluded rows (the filtered effect
+    lags the cause; ``comps``: :func:`compare` of the same logs)?"""
     after = {c.path: c.after.events for c in comps if c.role == "calibration"}
-    return [any(e.t_start <= sp.t_end and e.t_end >= sp.t_start
-                for e in after.get(sp.log, [])) for sp in spans]
+    out = []
+    for sp in spans:
+        end = sp.excluded_end if math.isfinite(sp.excluded_end) else sp.t_end
+        out.append(any(e.t_start <= end and e.t_end >= sp.t_start
+                       for e in after.get(sp.log, [])))
+    return out

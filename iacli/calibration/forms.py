@@ -47,14 +47,13 @@ FRICTION_NEEDS_PER_SAMPLE = (
 
 
 def resolve_form(cfg: Config, form: str) -> str:
-    """``auto``: the config's ``detection.form`` when it names one, else ``momentum`` (what
-    the detector uses on logs with measured velocities)."""
+    """The form to read the logs for: ``auto`` is the config's ``detection.form`` (which
+    may be ``auto`` too: then each log resolves as the detector resolves it, momentum when
+    it carries measured velocities, :func:`iacli.calibration.data.collect`)."""
     if form not in FORMS:
         raise CalibrationError(f"calibrate: form must be one of {', '.join(FORMS)}, got "
                                f"{form!r}")
-    if form == "auto":
-        return cfg.detection.form if cfg.detection.form != "auto" else "momentum"
-    return form
+    return cfg.detection.form if form == "auto" else form
 
 
 @dataclass
@@ -162,6 +161,7 @@ class MomentumForm:
         return level1_rows_momentum(momentum_pass(without_per_sample_terms(model), data), use)
 
 
-def row_form(cfg: Config, form: str, method: Method = "exact") -> RowForm:
-    """The :class:`RowForm` for ``--form`` (:func:`resolve_form`)."""
-    return MomentumForm() if resolve_form(cfg, form) == "momentum" else PerSampleForm(method)
+def row_form(form: str, method: Method = "exact") -> RowForm:
+    """The :class:`RowForm` of the form the logs were read for
+    (:attr:`~iacli.calibration.data.CalibrationData.form`)."""
+    return MomentumForm() if form == "momentum" else PerSampleForm(method)

@@ -102,6 +102,9 @@ class OutlierSpan:
     joints: tuple[str, ...]
     score: float
     declared_exceeded: bool = True
+    excluded_end: float = math.nan
+    """End (s) of the rows excluded with the span: its last flagged row plus the filter's
+    settling time (the filtered effect of a contact lags it)."""
 
 
 def robust_fit(fm: FilteredModel, use: BoolArray, max_rows: int = 120_000
@@ -189,7 +192,8 @@ def find_outliers(fm: FilteredModel, data: CalibrationData, theta: FloatArray, c
             js = tuple(joints[k] for k in range(len(joints)) if (sc[:, k] > threshold).any())
             spans.append(OutlierSpan(lg.path, float(data.t[rows[0]]), float(data.t[rows[-1]]),
                                      int(inside.size), js, float(sc.max()),
-                                     bool(beyond[rows].any())))
+                                     bool(beyond[rows].any()),
+                                     float(data.t[lg.start + b - 1])))
     return excl, spans, sigma
 
 
@@ -459,20 +463,52 @@ def level1_rows(model: RobotModel, data: CalibrationData, use: BoolArray, fricti
     return Level1Rows(fa, fb, fl0, fu0, x_f, use)
 
 
+def _level1_joint(a: FloatArray, b: FloatArray, cobj: FloatArray, lb: FloatArray,
+                  ub: FloatArray, what: str) -> tuple[FloatArray | None, int]:
+    """Level 1's LP for one joint (rows ``a z <= b``, objective ``cobj``, bounds): the
+    narrowest term, then among the equally narrow ones the one with the largest clearance
+    ``s`` on both sides (it centres the term when the box alone already covers the data);
+    (``z`` or None when infeasible, LPs solved)."""
+    k = a.shape[1]
+    extra = []
+    for lo_i, hi_i in ((0, 1), (2, 3), (4, 5))[: k // 2]:
+        e = np.zeros(k)
+        e[lo_i], e[hi_i] = 1.0, -1.0
+        extra.append(e)
+    scale = float(np.abs(b).max()) + 1e-300
+    order = np.argsort(b)
+    work = set(order[:200].tolist()) | set(
+        np.linspace(0, b.size - 1, min(b.size, 200)).astype(int).tolist())
+    prob = Problem(cobj, DenseRows(a, b), lb, ub, np.array(extra), np.zeros(len(extra)),
+                   work=work, tol=1e-10 * scale)
+    sol = solve(prob, what)
+    if sol.status != "optimal":
+        return None, prob.lp_count
+    src2 = DenseRows(np.concatenate([a, np.ones((a.shape[0], 1))], axis=1), b)
+    ext2 = np.concatenate([np.array(extra), np.zeros((len(extra), 1))], axis=1)
+    ext2 = np.concatenate([ext2, np.concatenate([cobj, [0.0]])[None]], axis=0)
+    b2 = np.concatenate([np.zeros(len(extra)), [float(cobj @ sol.z) + 1e-9 * scale]])
+    c2 = np.zeros(k + 1)
+    c2[-1] = -1.0
+    prob2 = Problem(c2, src2, np.concatenate([lb, [0.0]]), np.concatenate([ub, [np.inf]]),
+                    ext2, b2, work=set(prob.work), tol=1e-10 * scale)
+    sol2 = solve(prob2, what + " (centring)")
+    return (sol2.z[:k] if sol2.status == "optimal" else sol.z), prob.lp_count + prob2.lp_count
+
+
 def level1(rows: Level1Rows, joints: tuple[str, ...], margin: float,
-           bounds: FloatArray | None = None) -> Level1:
+           bounds: FloatArray | None = None, term: FloatArray | None = None) -> Level1:
     """The smallest per-joint per-sample term ``[d_lo, d_hi]`` (and with friction rows,
     viscous and Coulomb intervals inside ``bounds`` (n, 2, 2): declared (lo, hi) of viscous
     and Coulomb) for which the envelope of :class:`Level1Rows` contains every used sample;
-    then widened by ``margin`` x the mean envelope width (half on each side)."""
+    with ``term`` (n, 2) the term stays inside it (the declared ``coulomb_extra +
+    disturbance``; none there: :class:`CalibrationError` with what the data need); then
+    widened by ``margin`` x the mean envelope width (half on each side), never beyond
+    ``term``."""
     fa, fb, fl0, fu0, x_f = rows.fa, rows.fb, rows.fl0, rows.fu0, rows.x_f
     n, k = fa.shape[1], fa.shape[2]
-    friction = k == 6
-    dist = np.zeros((n, 2))
-    needed = np.zeros((n, 2))
-    width = np.zeros(n)
-    vis = np.zeros((n, 2)) if friction else None
-    cou = np.zeros((n, 2)) if friction else None
+    dist, needed, width = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n)
+    fric = np.zeros((n, 2, 2))
     lp_count = 0
     idx = np.flatnonzero(rows.use)
     if idx.size == 0:
@@ -482,56 +518,45 @@ def level1(rows: Level1Rows, joints: tuple[str, ...], margin: float,
         a = np.concatenate([fa[idx, j], -fb[idx, j]])
         b = np.concatenate([x_f[idx, j] - fl0[idx, j], fu0[idx, j] - x_f[idx, j]])
         cobj = (fb[idx, j] - fa[idx, j]).mean(axis=0)
-        extra = []
-        for lo_i, hi_i in ((0, 1), (2, 3), (4, 5))[: k // 2]:
-            e = np.zeros(k)
-            e[lo_i], e[hi_i] = 1.0, -1.0
-            extra.append(e)
-        lb = np.full(k, -np.inf)
-        ub = np.full(k, np.inf)
-        if friction:
+        lb, ub = np.full(k, -np.inf), np.full(k, np.inf)
+        if k == 6:
             assert bounds is not None
             lb[2:4], ub[2:4] = bounds[j, 0, 0], bounds[j, 0, 1]
             lb[4:6], ub[4:6] = bounds[j, 1, 0], bounds[j, 1, 1]
-        src = DenseRows(a, b)
-        scale = float(np.abs(x_f[idx, j]).max() + np.abs(fl0[idx, j]).max()
-                      + np.abs(fu0[idx, j]).max()) + 1e-300
-        ex0 = b.copy()
-        order = np.argsort(ex0)
-        work = set(order[:200].tolist()) | set(
-            np.linspace(0, b.size - 1, min(b.size, 200)).astype(int).tolist())
-        prob = Problem(cobj, src, lb, ub, np.array(extra), np.zeros(len(extra)),
-                       work=work, tol=1e-10 * scale)
-        sol = solve(prob, f"the disturbance of {joints[j]}")
-        lp_count += prob.lp_count
-        if sol.status != "optimal":
+        what = f"the disturbance of {joints[j]}"
+        if term is not None:
+            lb[0:2], ub[0:2] = term[j, 0], term[j, 1]
+        z, cnt = _level1_joint(a, b, cobj, lb, ub, what)
+        lp_count += cnt
+        if z is None and term is not None:
+            lb[0:2], ub[0:2] = -np.inf, np.inf
+            z, cnt = _level1_joint(a, b, cobj, lb, ub, what)
+            lp_count += cnt
+            need = "" if z is None else f" [{z[0]:.4g}, {z[1]:.4g}] N·m"
+            raise CalibrationError(
+                f"calibrate: the declared box does not explain the logs: {joints[j]} needs "
+                f"coulomb_extra + disturbance{need}, declared [{term[j, 0]:.4g}, "
+                f"{term[j, 1]:.4g}]"
+                + (" (with friction inside the declared intervals)" if k == 6 else "")
+                + ". Widen disturbance, check the logs for contacts, or run with --noise fit")
+        if z is None:
             raise CalibrationError(
                 f"calibrate: {joints[j]}: no disturbance interval contains the data"
                 + (" with viscous and Coulomb friction inside the declared intervals "
-                   "(the declared box does not explain the logs)" if friction else ""))
-        z = sol.z
-        # among the narrowest solutions, the one with the largest clearance s on both
-        # sides (centres [d] when the box alone already covers the data)
-        src2 = DenseRows(np.concatenate([a, np.ones((a.shape[0], 1))], axis=1), b)
-        ext2 = np.concatenate([np.array(extra), np.zeros((len(extra), 1))], axis=1)
-        ext2 = np.concatenate([ext2, np.concatenate([cobj, [0.0]])[None]], axis=0)
-        b2 = np.concatenate([np.zeros(len(extra)), [float(cobj @ z) + 1e-9 * scale]])
-        c2 = np.zeros(k + 1)
-        c2[-1] = -1.0
-        prob2 = Problem(c2, src2, np.concatenate([lb, [0.0]]), np.concatenate([ub, [np.inf]]),
-                        ext2, b2, work=set(prob.work), tol=1e-10 * scale)
-        sol2 = solve(prob2, f"the disturbance of {joints[j]} (centring)")
-        lp_count += prob2.lp_count
-        if sol2.status == "optimal":
-            z = sol2.z[:k]
+                   "(the declared box does not explain the logs)" if k == 6 else ""))
         w = float((fu0[idx, j] - fl0[idx, j]).mean() + cobj @ z)
         needed[j] = z[0:2]
         # outward: the LP's tolerance, the detector's own rounding margins, the margin
+        scale = float(np.abs(x_f[idx, j]).max() + np.abs(fl0[idx, j]).max()
+                      + np.abs(fu0[idx, j]).max()) + 1e-300
         eps = 1e-7 * scale
         half = 0.5 * margin * max(w, 0.0)
         dist[j] = [float(down(np.array(z[0] - half - eps))), float(up(np.array(z[1] + half + eps)))]
+        if term is not None:       # never beyond the declared term (which contains z)
+            dist[j] = [max(term[j, 0], dist[j, 0]), min(term[j, 1], dist[j, 1])]
         width[j] = w
-        if vis is not None and cou is not None:
-            vis[j] = [max(lb[2], z[2] - eps), min(ub[2], z[3] + eps)]
-            cou[j] = [max(lb[4], z[4] - eps), min(ub[4], z[5] + eps)]
+        if k == 6:
+            fric[j, 0] = [max(lb[2], z[2] - eps), min(ub[2], z[3] + eps)]
+            fric[j, 1] = [max(lb[4], z[4] - eps), min(ub[4], z[5] + eps)]
+    vis, cou = (fric[:, 0].copy(), fric[:, 1].copy()) if k == 6 else (None, None)
     return Level1(dist, needed, width, vis, cou, lp_count)

@@ -44,6 +44,12 @@ def parse_margin(text: str) -> float:
     return v
 
 
+def _echo(warnings: list[str]) -> list[str]:
+    for w in warnings:
+        typer.echo(f"iacli: warning: {w}", err=True)
+    return warnings
+
+
 def _check_paths(config: Path, urdf: Path, out: Path, report: Path | None, logs: list[Path],
                  held: list[Path]) -> Path:
     """Refuse outputs that would overwrite an input or land inside a log directory, and
@@ -170,6 +176,8 @@ def calibrate(
         raise UsageError(f"{rep_dir}: cannot create the report directory "
                           f"({exc.strerror or exc})") from None
     res = run_calibration(cfg, list(logs), opts)
+    spans = set(outlier_messages(res.outliers, opts.outliers))   # said after the replay
+    res.warnings = _echo([w for w in res.warnings if w not in spans])
     text = calibrated_yaml(res, out, list(logs))
     write_yaml(out, text)
     new_cfg = load_config(out)       # what the user gets, exactly as written
@@ -178,11 +186,7 @@ def calibrate(
                     sink=ResidualBuffer)
     # the outlier spans, now that the calibrated detector has seen them
     res.flagged = flagged_spans(res.outliers, comps)
-    spans = set(outlier_messages(res.outliers, opts.outliers))
-    res.warnings = [w for w in res.warnings if w not in spans] + outlier_messages(
-        res.outliers, opts.outliers, res.flagged)
-    for w in res.warnings:
-        typer.echo(f"iacli: warning: {w}", err=True)
+    res.warnings += _echo(outlier_messages(res.outliers, opts.outliers, res.flagged))
     inputs = {"config": config, "urdf": cfg.robot.urdf, "calibrated": out,
               **{f"log{i + 1}": p for i, p in enumerate(logs)},
               **{f"hold_out{i + 1}": p for i, p in enumerate(held)}}

@@ -282,26 +282,34 @@ class Detector:
         """The detector's input stage alone: the log's samples with time checks, velocity
         and acceleration sources and every skip applied (counted in the returned result,
         filled while the iterator is consumed; ``acceleration_source`` set at the end).
-        ``iacli calibrate`` reads logs through this, exactly as ``detect`` does;
-        ``result.filter["sample_rate_hz"]`` is then the rate :meth:`run` would set its
-        filter for."""
+        ``iacli calibrate`` reads logs through this, exactly as ``detect`` does: the form
+        (``result.form``) resolved from the first chunk as :meth:`run` resolves it, and in
+        the momentum form no acceleration source (no first-sample drop, no velocity
+        filled from positions); ``result.filter["sample_rate_hz"]`` is then the rate
+        :meth:`run` would set its filter for."""
         res = DetectionResult(reader.report.path, reader.report, self.cfg.joints, self.unit,
                               self.method, "", {}, [])
         state = _StreamState(self.cfg.n)
+        res.form = ""
 
         def gen() -> Iterator[PreparedBlock]:
             for chunk in reader.chunks(self.chunk):
-                p = self._prepare(chunk, state, res)
+                if not res.form:
+                    res.form = self._form(chunk)
+                p = self._prepare(chunk, state, res, need_qdd=res.form == "per_sample")
                 if p is not None:
+                    if res.form == "momentum":      # the velocity-noise estimate run() makes
+                        state.note_noise(p.qd, np.diff(p.t, prepend=math.nan), p.restart)
                     yield p
-            res.acceleration_source = state.source or "none"
+            res.acceleration_source = ((state.source or "none") if res.form == "per_sample"
+                                       else "none")
             res.interruptions = state.interruptions
             try:                 # the rate run() sets its filter for: the same statistics
                 res.filter = {"sample_rate_hz": state.rate()}
             except LogError:
                 res.filter = {}
             res.accel_noise = state.noise_estimate()
-            self._noise_warning(res)
+            self._noise_warning(res, state.median_step())
             for reason, count in state.skipped.items():
                 res.skipped[reason] = res.skipped.get(reason, 0) + count
 

@@ -591,8 +591,9 @@ def test_outlier_messages_say_what_the_calibrated_detector_does() -> None:
 
 
 def test_excitation_rank_and_unexcited() -> None:
-    """Three columns: one moves joint 0 by 10 N·m, one never moves anything, one is the
-    first's copy: rank 1 of 3, the empty column unexcited, the copy a weak combination."""
+    """Three columns: one moves joint 0 by up to 20 N·m over its interval, one never moves
+    anything, one is the first's copy: rank 1 of 3, the empty column weakly excited, the
+    copy a weak combination."""
     from iacli.calibration.excitation import excitation
     from iacli.calibration.regression import Column, FilteredModel
 
@@ -606,8 +607,9 @@ def test_excitation_rank_and_unexcited() -> None:
                        np.ones(t, bool))
     exc = excitation(fm, np.ones(t, bool), np.array([1.0, 1.0]), ("j0", "j1"))
     assert exc.rank == 1 and exc.columns == 3
-    assert exc.unexcited() == ["c1"]
-    assert exc.swing["c0"] == pytest.approx(10 * np.abs(x).max())
+    assert exc.weakly_excited() == ["c1"]
+    assert exc.swing["c0"] == pytest.approx(20 * np.abs(x).max())     # the whole [0, 2]
+    assert exc.ratio["c0"] == pytest.approx(20 * np.abs(x).max())     # noise level 1
     assert exc.joint["c0"] == "j0"
     assert any({"c0", "c2"} <= set(w) for w in exc.weak)
 

@@ -51,7 +51,7 @@ def test_outputs(run: tuple[Path, dict[str, object], str]) -> None:
     assert data["options"]["form"] == "momentum"  # type: ignore[index]
     ident = data["identifiability"]
     assert isinstance(ident, dict) and 0 <= ident["rank"] <= ident["free_unknowns"]
-    assert set(ident["unexcited"]) <= set(ident["swing_Nm"])
+    assert set(ident["weakly_excited"]) <= set(ident["swing_Nm"])
     term = data["level1"]["per_sample_term_Nm"]  # type: ignore[index]
     for q in data["quantities"]:  # type: ignore[attr-defined]
         lo, hi = q["declared"]

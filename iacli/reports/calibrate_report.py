@@ -92,8 +92,8 @@ def _identifiability(res: CalibrationResult) -> dict[str, Any]:
     assert exc is not None
     return {"rank": exc.rank, "free_unknowns": exc.columns,
             "noise_level_Nm": dict(zip(res.declared.joints, exc.noise.tolist(), strict=True)),
-            "swing_Nm": exc.swing, "largest_on_joint": exc.joint,
-            "unexcited": exc.unexcited(), "weak_combinations": exc.weak,
+            "swing_Nm": exc.swing, "excitation": exc.ratio, "largest_on_joint": exc.joint,
+            "weakly_excited": exc.weakly_excited(), "weak_combinations": exc.weak,
             "singular_values_in_noise_levels": exc.singular}
 
 
@@ -323,13 +323,17 @@ def markdown(data: dict[str, Any], figures: list[str]) -> str:
         lines += ["", "## What the logs determine", "",
                   f"The filtered regressor has rank {ident['rank']} of {ident['free_unknowns']}"
                   " free unknowns at the noise level (parameter combinations that, moved across"
-                  " half their declared range, change the filtered torque by more than the "
+                  " their declared range, change the filtered torque by more than the "
                   "noise, RMS)."]
-        if ident["unexcited"]:
-            lines += ["", "Not excited by these logs (their largest torque stays below the "
-                      "noise level; move that joint faster or over a wider range):", ""]
-            lines += [f"- `{k}`: at most {ident['swing_Nm'][k]:.3g} N·m, on "
-                      f"{ident['largest_on_joint'][k]}" for k in ident["unexcited"]]
+        if ident["weakly_excited"]:
+            lines += ["", "Weakly excited by these logs: across its whole declared interval "
+                      "each moves the filtered torque by less than the noise level, so a fit "
+                      "narrows it only where the residual happens to reach the noise bound "
+                      "(a few samples decide it). To excite it, move that joint faster or "
+                      "over a wider range:", ""]
+            lines += [f"- `{k}`: at most {ident['swing_Nm'][k]:.3g} N·m "
+                      f"({ident['excitation'][k]:.2f} noise levels), on "
+                      f"{ident['largest_on_joint'][k]}" for k in ident["weakly_excited"]]
         if ident["weak_combinations"]:
             lines += ["", "Combinations the logs leave undetermined (largest columns): "
                       + "; ".join(", ".join(f"`{c}`" for c in w)
@@ -379,9 +383,9 @@ def summary_table(data: dict[str, Any]) -> str:
             + (" ..." if len(ident) > 12 else ""))
     ident_d = data.get("identifiability")
     if ident_d:
-        lines.append(f"  determined by the logs: rank {ident_d['rank']} of "
-                     f"{ident_d['free_unknowns']} unknowns, {len(ident_d['unexcited'])} not "
-                     "excited (report.md: what the logs determine)")
+        lines.append(f"  excitation: rank {ident_d['rank']} of {ident_d['free_unknowns']} "
+                     "unknowns above the noise level, "
+                     f"{len(ident_d['weakly_excited'])} weakly excited (report.md)")
     if data["not_identified"]:
         lines.append(f"  not identified ({len(data['not_identified'])}): "
                      + ", ".join(short_key(k) for k in data["not_identified"][:8])

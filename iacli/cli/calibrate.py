@@ -99,16 +99,17 @@ def calibrate(
         help="Free-motion logs not used for calibration: replayed through the detector with "
         "the declared and the calibrated config (false alarms, width). Repeatable.")] = None,
     level: Annotated[int, typer.Option(
-        min=1, max=2, help="1: disturbance (and --friction) only; 2: set-membership "
-        "identification of every parameter the config gives as an interval first.")] = 2,
+        min=1, max=2, help="1: coulomb_extra + disturbance (and --friction) only; 2: "
+        "set-membership identification of every parameter given as an interval first.")] = 2,
     friction: Annotated[bool, typer.Option(
         "--friction", help="Level 1 also fits viscous and Coulomb friction intervals.")
     ] = False,
     noise: Annotated[str, typer.Option(
         metavar=choices(NoiseMode),
-        help="Level 2's bound on what the model leaves unexplained: declared (the config's "
-        "disturbance + coulomb_extra; the true parameters stay inside if it holds) or fit "
-        "(the smallest bound the data allow x (1 + margin): tighter, not guaranteed).")
+        help="The bound on what the model leaves unexplained: declared (the config's "
+        "coulomb_extra + disturbance: the true parameters stay inside if it holds, level 1 "
+        "stays inside it) or fit (level 2: the smallest bound the data allow x (1 + "
+        "margin), level 1: unbounded; tighter, not guaranteed).")
     ] = NoiseMode.declared.value,
     form: Annotated[str, typer.Option(
         metavar=choices(CalibrationForm),

@@ -97,6 +97,33 @@ def _identifiability(res: CalibrationResult) -> dict[str, Any]:
             "singular_values_in_noise_levels": exc.singular}
 
 
+def _identifiability_md(ident: dict[str, Any] | None) -> list[str]:
+    """report.md's section on what the logs determine."""
+    if not ident:
+        return []
+    lines: list[str] = []
+    lines += ["", "## What the logs determine", "",
+              f"The filtered regressor has rank {ident['rank']} of {ident['free_unknowns']}"
+              " free unknowns at the noise level (parameter combinations that, moved across"
+              " their declared range, change the filtered torque by more than the "
+              "noise, RMS)."]
+    if ident["weakly_excited"]:
+        lines += ["", "Weakly excited by these logs: across its whole declared interval "
+                  "each moves the filtered torque by less than the noise level, so a fit "
+                  "narrows it only where the residual happens to reach the noise bound "
+                  "(a few samples decide it). To excite it, move that joint faster or "
+                  "over a wider range:", ""]
+        lines += [f"- `{k}`: at most {ident['swing_Nm'][k]:.3g} N·m "
+                  f"({ident['excitation'][k]:.2f} noise levels), on "
+                  f"{ident['largest_on_joint'][k]}" for k in ident["weakly_excited"]]
+    if ident["weak_combinations"]:
+        lines += ["", "Combinations the logs leave undetermined (largest columns): "
+                  + "; ".join(", ".join(f"`{c}`" for c in w)
+                              for w in ident["weak_combinations"][:6])
+                  + (" ..." if len(ident["weak_combinations"]) > 6 else "")]
+    return lines
+
+
 def _width_table(comps: list[Comparison], joints: tuple[str, ...]) -> dict[str, Any]:
     tot = sum(c.after.samples for c in comps)
     out: dict[str, Any] = {}
@@ -318,27 +345,7 @@ def markdown(data: dict[str, Any], figures: list[str]) -> str:
         if hold:
             row += f" {hold[j]['before']:.4g} | {hold[j]['after']:.4g} |"
         lines.append(row)
-    ident = data.get("identifiability")
-    if ident:
-        lines += ["", "## What the logs determine", "",
-                  f"The filtered regressor has rank {ident['rank']} of {ident['free_unknowns']}"
-                  " free unknowns at the noise level (parameter combinations that, moved across"
-                  " their declared range, change the filtered torque by more than the "
-                  "noise, RMS)."]
-        if ident["weakly_excited"]:
-            lines += ["", "Weakly excited by these logs: across its whole declared interval "
-                      "each moves the filtered torque by less than the noise level, so a fit "
-                      "narrows it only where the residual happens to reach the noise bound "
-                      "(a few samples decide it). To excite it, move that joint faster or "
-                      "over a wider range:", ""]
-            lines += [f"- `{k}`: at most {ident['swing_Nm'][k]:.3g} N·m "
-                      f"({ident['excitation'][k]:.2f} noise levels), on "
-                      f"{ident['largest_on_joint'][k]}" for k in ident["weakly_excited"]]
-        if ident["weak_combinations"]:
-            lines += ["", "Combinations the logs leave undetermined (largest columns): "
-                      + "; ".join(", ".join(f"`{c}`" for c in w)
-                                  for w in ident["weak_combinations"][:6])
-                      + (" ..." if len(ident["weak_combinations"]) > 6 else "")]
+    lines += _identifiability_md(data.get("identifiability"))
     lines += ["", "## Calibrated quantities", "",
               "| key | unit | declared | calibrated | identified |", "|---|---|---|---|---|"]
     for q in data["quantities"]:

@@ -609,7 +609,7 @@ def test_excitation_rank_and_unexcited() -> None:
     assert exc.rank == 1 and exc.columns == 3
     assert exc.weakly_excited() == ["c1"]
     assert exc.swing["c0"] == pytest.approx(20 * np.abs(x).max())     # the whole [0, 2]
-    assert exc.ratio["c0"] == pytest.approx(20 * np.abs(x).max())     # noise level 1
+    assert exc.ratio["c0"] == pytest.approx(10 * np.abs(x).max())     # band 2 x noise 1
     assert exc.joint["c0"] == "j0"
     assert any({"c0", "c2"} <= set(w) for w in exc.weak)
 
@@ -662,3 +662,36 @@ def test_logs_are_read_as_the_detector_reads_them(tmp_path: Path, torque_cfg: Pa
     assert calibrate(cfg, [no_vel]).form == "per_sample"
     with pytest.raises(LogError, match="momentum rows need measured velocities"):
         calibrate(cfg, [no_vel], CalibrationOptions(form="momentum"))
+
+
+def test_outliers_keep_a_bump_inside_the_declared_box(tmp_path: Path, torque_cfg: Path
+                                                      ) -> None:
+    """An 8 N·m bump while the joint moves, inside the declared envelope (the declared
+    detector raises nothing, its band taking the worst case at every sample), but no one
+    robot of the box explains it with the rest: --outliers keep says so (it does not call
+    the declared box wrong); --noise fit contains it."""
+    from dataclasses import replace as dc_replace
+
+    from iacli.logs.write import write_csv
+
+    cfg = load_config(torque_cfg)
+    base, _ = _exact_log(tmp_path, torque_cfg, "vertex", 1, duration=8.0, dist_frac=0.3,
+                         name="base.csv")
+    ch = next(iter(open_log(base, log_spec(cfg)).chunks(10**7)))
+    j = 0
+    pos = np.flatnonzero(ch.velocity[:, j] > 0.05)
+    k0 = pos[len(pos) // 2]
+    assert (ch.velocity[k0:k0 + 100, j] > 0.02).all()
+    eff = ch.effort.copy()
+    eff[k0:k0 + 100, j] += 8.0
+    bumped = tmp_path / "bumped.csv"
+    write_csv(bumped, dc_replace(ch, effort=eff), cfg.joints)
+    assert _events(torque_cfg, bumped) == []
+    with pytest.raises(CalibrationError, match=r"kept outlier spans \(--outliers keep\) are "
+                       r"not explained by the box level 2 fitted on the other samples: "
+                       r"arm_1_joint needs"):
+        calibrate(cfg, [bumped], CalibrationOptions(outliers="keep"))
+    res = calibrate(cfg, [bumped], CalibrationOptions(outliers="keep", noise="fit"))
+    out = tmp_path / "cal.yaml"
+    out.write_text(dump_config(res.config, out))
+    assert _events(out, bumped) == []

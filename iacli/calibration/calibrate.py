@@ -38,6 +38,7 @@ from iacli.calibration.forms import FORMS, FRICTION_NEEDS_PER_SAMPLE, resolve_fo
 from iacli.calibration.identify import (
     NOISE_MODES,
     Level1,
+    Level1Rows,
     Level2,
     OutlierSpan,
     find_outliers,
@@ -410,6 +411,28 @@ def outlier_messages(spans: list[OutlierSpan], outliers: str,
     return out
 
 
+def _level1(cfg: Config, opt: CalibrationOptions, rows: Level1Rows, kept: bool) -> Level1:
+    """Level 1 on ``rows`` (the term inside the declared one with ``--noise declared``);
+    ``kept``: rows level 2 did not fit are in (``--outliers keep``), so a failure is theirs
+    on level 2's box, not the declared box's."""
+    bounds = np.array([[[v.lo, v.hi], [k.lo, k.hi]] for v, k in
+                       zip(cfg.terms.viscous, cfg.terms.coulomb, strict=True)])
+    term = np.array([[c.lo + d.lo, c.hi + d.hi] for c, d in
+                     zip(cfg.terms.coulomb_extra, cfg.terms.disturbance, strict=True)])
+    try:
+        return level1(rows, cfg.joints, opt.margin, bounds if opt.friction else None,
+                      term if opt.noise == "declared" else None)
+    except CalibrationError as err:
+        if not kept:
+            raise
+        raise CalibrationError(
+            f"{err}".replace("the declared box does not explain the logs", "the kept "
+                             "outlier spans (--outliers keep) are not explained by the box "
+                             "level 2 fitted on the other samples")
+            .split(". Widen")[0] + ". Calibrate with --outliers exclude, or --noise fit"
+        ) from None
+
+
 def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None = None
               ) -> CalibrationResult:
     """Calibrate ``cfg`` on free-motion ``logs`` (module docstring)."""
@@ -436,8 +459,9 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     theta, c, excl, spans, sigma = _screen(fm, data, cfg, opt, prep.outside, warnings)
     log.info("calibrate: %d outlier span(s), %d samples (%.1f s)", len(spans),
              int((use & excl).sum()), time.perf_counter() - t0)
-    # level 2 never fits flagged rows (rows the declared box cannot explain would make it
-    # infeasible); --outliers keep applies to level 1
+    # level 2 never fits flagged rows (one robot of the declared box rarely explains them
+    # with the rest, even inside the declared envelope, whose band takes the worst case
+    # at every sample); --outliers keep applies to level 1
     fit2 = use & ~excl
     fit_rows = use & ~excl if opt.outliers == "exclude" else use
     if not fit_rows.any():
@@ -458,20 +482,18 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
         warnings.append("level 2: the config declares no uncertain body parameter or "
                         "friction interval; only the disturbance is calibrated")
     new_model = build_model(new_cfg) if new_cfg is not cfg else model
-    bounds = np.array([[[v.lo, v.hi], [k.lo, k.hi]] for v, k in
-                       zip(cfg.terms.viscous, cfg.terms.coulomb, strict=True)])
-    term = np.array([[c.lo + d.lo, c.hi + d.hi] for c, d in
-                     zip(cfg.terms.coulomb_extra, cfg.terms.disturbance, strict=True)])
-    l1 = level1(form.level1_rows(new_model, data, fit_rows, opt.friction), cfg.joints,
-                opt.margin, bounds if opt.friction else None,
-                term if opt.noise == "declared" else None)
+    l1 = _level1(cfg, opt, form.level1_rows(new_model, data, fit_rows, opt.friction),
+                 l2 is not None and bool((fit_rows & ~fit2).any()))
     log.info("calibrate: level 1, %d LPs (%.1f s)", l1.lp_count, time.perf_counter() - t0)
     rows = fit2 if fit2.any() else use
     noise = (l2.rho if l2 is not None and opt.noise == "fit" else 0.5 * np.asarray(
         prep.declared_noise[1] - prep.declared_noise[0])[rows].max(axis=0))
     exc = excitation(fm, rows, noise + np.asarray(fm.e_hi)[rows].mean(axis=0), cfg.joints)
-    _check_level1(cfg, l1, warnings)
+    if opt.noise == "fit":
+        _check_level1(cfg, l1, warnings)
     new_cfg = _apply_level1(cfg, new_cfg, l1, opt, quantities)
+    # the per-sample term was sized for this form: pin it
+    new_cfg = replace(new_cfg, detection=replace(new_cfg.detection, form=form.name))
     return CalibrationResult(new_cfg, cfg, opt, data, int(fm.use.sum()),
                              int((use & excl).sum()) if opt.outliers == "exclude" else 0,
                              prep.dropped, spans, sigma.tolist(), quantities, l1, l2,

@@ -52,8 +52,9 @@ class CalibrationData:
     """All samples of the calibration logs, configured joint order.
 
     ``t`` (T,) s (each log on its own clock); ``q``, ``qd``, ``qdd`` (T, n) rad, rad/s,
-    rad/s^2 (``qdd`` the acceleration source, before ``acceleration_error``); ``tau``
-    (T, n) the measured signal in N·m (a current log times ``motors.torque_per_amp``).
+    rad/s^2 (``qdd`` the acceleration source, before ``acceleration_error``; zeros when
+    read for the momentum form, which needs none); ``tau`` (T, n) the measured signal in
+    N·m (a current log times ``motors.torque_per_amp``).
     """
 
     t: FloatArray
@@ -132,7 +133,7 @@ def torque_constant(cfg: Config) -> FloatArray | None:
     return np.array([iv.lo for iv in tpa])
 
 
-def collect(model: RobotModel, paths: list[Path], form: str = "per_sample"
+def collect(model: RobotModel, paths: list[Path], form: str = "auto"
             ) -> CalibrationData:
     """Read every log exactly as the detector in ``form`` would (``auto``: resolved per
     log as the detector does: momentum when the log carries measured velocities); every

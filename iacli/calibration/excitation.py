@@ -7,16 +7,22 @@ FilteredModel`) is scaled by its declared width ``w_k``: ``A_k w_k`` is the filt
 and joint, compared with each joint's noise level (the bound on what the fit leaves
 unexplained):
 
-* the **excitation** of a parameter, ``max |A_k| w_k / noise_j`` over the used samples and
-  joints: below 1 it is *weakly excited*: across its whole interval it moves the torque by
-  less than the noise, and a set-membership fit can narrow it only where the residual
-  happens to reach the noise bound (a few samples decide it: fragile);
-* the **rank**: the singular values of the scaled matrix (each joint's rows divided by its
-  noise level, normalised to an RMS over the samples) above 1: the parameter combinations
-  that, moved across their declared range, change the filtered torque by more than the
-  noise (RMS), i.e. the base parameters the logs determine. The weakest combinations are
-  named by their largest columns, and every parameter by the joint whose torque it moves
-  most (the motion that would excite it: that joint, faster or over a wider range).
+* the **excitation** of a parameter, ``max |A_k| w_k / (2 noise_j)`` over the used samples
+  and joints (the band a fit allows is ``2 noise`` wide): below 1 it is *weakly excited*:
+  across its whole interval it moves the torque by less than that band, so a set-membership
+  fit narrows it only where the residual happens to lie near an edge of the band (a few
+  samples decide it: fragile);
+* the **RMS rank**: the singular values of the scaled matrix (each joint's rows divided by
+  its band width, normalised to an RMS over the samples) above 1: the parameter
+  combinations whose effect over their declared range exceeds the band *on average over
+  the samples*, i.e. the ones many samples constrain (robustly determined). A combination
+  below it may still be narrowed by the few samples where it is large. The weakest
+  combinations are named by their largest columns, and every parameter by the joint where
+  it is most excited (the motion that would excite it: that joint, faster or wider).
+
+The noise level per joint is what the fit leaves unexplained: with the declared bound, the
+half-width of the filtered declared ``coulomb_extra + disturbance`` plus the mean slack
+(velocity error, rounding, Coulomb sign); with ``--noise fit``, level 2's bound plus it.
 """
 
 from __future__ import annotations
@@ -35,11 +41,11 @@ BoolArray = NDArray[np.bool_]
 @dataclass
 class Excitation:
     """``swing`` name -> N·m (the largest filtered torque the whole declared interval
-    moves); ``ratio`` name -> that over the noise level, largest over joints; ``joint`` name
-    -> the joint of that ratio; ``noise`` (n,) N·m the noise level per joint; ``rank`` of
-    ``columns`` free unknowns; ``weak`` the combinations below the noise (their largest
-    columns, up to 3 each); ``singular`` the scaled singular values (in noise levels, RMS;
-    > 1: determined)."""
+    moves); ``ratio`` name -> that over the band (2 x noise level), largest over joints;
+    ``joint`` name -> the joint of that ratio; ``noise`` (n,) N·m the noise level per
+    joint; ``rank`` (RMS rank) of ``columns`` free unknowns; ``weak`` the combinations
+    below it (their largest columns, up to 3 each); ``singular`` the scaled singular values
+    (in band widths, RMS over the samples; > 1: robustly determined)."""
 
     swing: dict[str, float]
     ratio: dict[str, float]
@@ -52,7 +58,7 @@ class Excitation:
 
     def weakly_excited(self) -> list[str]:
         """Parameters whose whole declared interval moves the torque by less than the
-        noise level on every joint."""
+        band (twice the noise level) on every joint."""
         return [k for k, v in self.ratio.items() if v < 1.0]
 
 
@@ -63,6 +69,8 @@ def excitation(fm: FilteredModel, use: BoolArray, noise: FloatArray,
     free = [k for k, c in enumerate(fm.columns) if c.hi > c.lo]
     idx = np.flatnonzero(use)
     n = fm.n
+    # the band a fit allows per joint (a zero or unknown noise level: nothing is excited)
+    noise = np.where(np.isfinite(noise), np.maximum(noise, 1e-12), np.inf)
     if not free or idx.size == 0:
         return Excitation({}, {}, {}, noise, 0, len(free), [], [])
     stride = max(1, -(-idx.size * n // max_rows))
@@ -78,7 +86,7 @@ def excitation(fm: FilteredModel, use: BoolArray, noise: FloatArray,
             a[:, fm.fric_joint[f], c] = fm.fric[idx, f] * w
     mag = np.abs(a).max(axis=0)                               # (n, free)
     names = [fm.columns[col].name for col in free]
-    scale = 1.0 / np.maximum(noise, 1e-300)
+    scale = 1.0 / (2.0 * noise)
     rel = mag * scale[:, None]
     swing = {nm: float(mag[:, c].max()) for c, nm in enumerate(names)}
     ratio = {nm: float(rel[:, c].max()) for c, nm in enumerate(names)}

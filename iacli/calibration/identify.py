@@ -552,7 +552,9 @@ def level1(rows: Level1Rows, joints: tuple[str, ...], margin: float,
         eps = 1e-7 * scale
         half = 0.5 * margin * max(w, 0.0)
         dist[j] = [float(down(np.array(z[0] - half - eps))), float(up(np.array(z[1] + half + eps)))]
-        if term is not None:       # never beyond the declared term (which contains z)
+        if term is not None:
+            # never beyond the declared term, which contains z (the LP's bounds): where the
+            # data need its edge, the edge contains them as far as the declared config does
             dist[j] = [max(term[j, 0], dist[j, 0]), min(term[j, 1], dist[j, 1])]
         width[j] = w
         if k == 6:

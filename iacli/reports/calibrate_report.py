@@ -61,8 +61,10 @@ def calibrated_yaml(res: CalibrationResult, out: Path, logs: list[Path]) -> str:
         *[f"  {p}  sha256 {sha256_path(p)}" for p in logs],
         f"samples used: {res.used - res.excluded}; outlier samples excluded: {res.excluded}"
         + (f" in {n_out} span(s) (see report)" if n_out else ""),
-        "The disturbance bounds what the detector sees through detection.filter: keep the",
-        "filter (and the acceleration source) when using this file, or calibrate again.",
+        "coulomb_extra + disturbance bound what the detector sees through detection.filter",
+        f"in the {res.form} form (detection.form below): keep the filter, the form and "
+        + ("velocity_error" if res.form == "momentum" else "the acceleration source"),
+        "when using this file, or calibrate again.",
     ]
     notes: dict[str, str] = {}
     grouped: dict[str, list[Quantity]] = {}
@@ -99,25 +101,28 @@ def _identifiability(res: CalibrationResult) -> dict[str, Any]:
 
 def _identifiability_md(ident: dict[str, Any] | None) -> list[str]:
     """report.md's section on what the logs determine."""
-    if not ident:
+    if not ident or not ident["free_unknowns"]:
         return []
+    noise = ", ".join(f"{j} {v:.3g}" for j, v in ident["noise_level_Nm"].items())
     lines: list[str] = []
     lines += ["", "## What the logs determine", "",
-              f"The filtered regressor has rank {ident['rank']} of {ident['free_unknowns']}"
-              " free unknowns at the noise level (parameter combinations that, moved across"
-              " their declared range, change the filtered torque by more than the "
-              "noise, RMS)."]
+              f"Noise level per joint (N·m; the half-width of the band a fit allows: the "
+              f"declared or fitted per-sample term plus the mean slack): {noise}.", "",
+              f"RMS rank {ident['rank']} of {ident['free_unknowns']} free unknowns: the "
+              "parameter combinations whose effect over their declared range exceeds the "
+              "band on average over the samples (robustly determined, by many samples). "
+              "Others can still be narrowed by the few samples where they are large."]
     if ident["weakly_excited"]:
         lines += ["", "Weakly excited by these logs: across its whole declared interval "
-                  "each moves the filtered torque by less than the noise level, so a fit "
-                  "narrows it only where the residual happens to reach the noise bound "
-                  "(a few samples decide it). To excite it, move that joint faster or "
-                  "over a wider range:", ""]
+                  "each moves the filtered torque by less than the band, so a fit narrows "
+                  "it only where the residual happens to lie near an edge of the band (a "
+                  "few samples decide it). To excite it, move that joint faster or over a "
+                  "wider range:", ""]
         lines += [f"- `{k}`: at most {ident['swing_Nm'][k]:.3g} N·m "
-                  f"({ident['excitation'][k]:.2f} noise levels), on "
+                  f"({ident['excitation'][k]:.2f} band widths), on "
                   f"{ident['largest_on_joint'][k]}" for k in ident["weakly_excited"]]
     if ident["weak_combinations"]:
-        lines += ["", "Combinations the logs leave undetermined (largest columns): "
+        lines += ["", "Combinations below the RMS rank (largest columns): "
                   + "; ".join(", ".join(f"`{c}`" for c in w)
                               for w in ident["weak_combinations"][:6])
                   + (" ..." if len(ident["weak_combinations"]) > 6 else "")]
@@ -389,9 +394,9 @@ def summary_table(data: dict[str, Any]) -> str:
             f"{short_key(q['key'])} {_disp(*q['calibrated'])}" for q in ident[:12])
             + (" ..." if len(ident) > 12 else ""))
     ident_d = data.get("identifiability")
-    if ident_d:
-        lines.append(f"  excitation: rank {ident_d['rank']} of {ident_d['free_unknowns']} "
-                     "unknowns above the noise level, "
+    if ident_d and ident_d["free_unknowns"]:
+        lines.append(f"  excitation: RMS rank {ident_d['rank']} of "
+                     f"{ident_d['free_unknowns']} unknowns, "
                      f"{len(ident_d['weakly_excited'])} weakly excited (report.md)")
     if data["not_identified"]:
         lines.append(f"  not identified ({len(data['not_identified'])}): "

@@ -24,7 +24,6 @@ ALLOWED: dict[str, int] = {
     # modules
     # grown by the momentum form (issue 11) in the session that added this test, raised
     # here explicitly rather than silently; split them next (TODO(issue 16)):
-    "iacli/config.py": 732,                  # velocity_error, detection.form/effort_timing
     "iacli/dynamics/exact.py": 984,          # being edited on main
     "iacli/logs/rosbag.py": 740,             # ROS 1 scan + rosbag2 + sqlite salvage
     "iacli/simulation.py": 1124,             # being edited on main; to simulation/
@@ -32,7 +31,7 @@ ALLOWED: dict[str, int] = {
     "iacli/calibration/identify.py::level2": 129,
     "iacli/cli/calibrate.py::calibrate": 117,   # option declarations are half of it
     "iacli/cli/detect.py::detect": 83,
-    "iacli/config.py::parse_config": 93,           # velocity_error (issue 11)
+    "iacli/config/parse.py::parse_config": 93,           # velocity_error (issue 11)
     "iacli/detection/detector.py::Detector._prepare": 82,      # need_qdd (issue 11)
     "iacli/detection/momentum.py::MomentumEnvelope.push_rows": 104,   # issue 11
     "iacli/config_write.py::dump_config": 116,      # detection.form (issue 11)

@@ -65,15 +65,16 @@ def test_every_key_the_parser_accepts_is_documented(monkeypatch) -> None:  # typ
     """Keys from the code, not a list: every key the parser allows in a mapping it reads
     (recorded while it parses the shipped configs) appears in docs/config.md."""
     from iacli import config
+    from iacli.config import parse
 
     seen: set[str] = set()
-    mapping = config._Ctx.mapping
+    mapping = parse._Ctx.mapping
 
     def recording(self, obj, key, allowed=None):  # type: ignore[no-untyped-def]
         seen.update(allowed or ())
         return mapping(self, obj, key, allowed)
 
-    monkeypatch.setattr(config._Ctx, "mapping", recording)
+    monkeypatch.setattr(parse._Ctx, "mapping", recording)
     for path in sorted((ROOT / "configs").glob("*.yaml")):
         config.load_config(path)
     assert {"robot", "urdf", "detection", "ixx"} <= seen

@@ -34,8 +34,8 @@ from numpy.typing import NDArray
 from iacli.calibration.data import CalibrationData
 from iacli.calibration.identify import Level1Rows
 from iacli.calibration.regression import FilteredModel, model_columns
-from iacli.detection.momentum import FirStream, MomentumEnvelope, SampleRows
-from iacli.dynamics.interval import down, up
+from iacli.detection.momentum import FirStream, MomentumEnvelope
+from iacli.dynamics.interval import IArray, down, sign_interval, up
 from iacli.dynamics.model import RobotModel
 
 log = logging.getLogger(__name__)
@@ -83,10 +83,9 @@ def _sign_steps(env: MomentumEnvelope, qd: FloatArray) -> tuple[FloatArray, Floa
     """Per step of one segment (qd (n, T) model order): midpoint and radius (n, T) of the
     hull of the Coulomb sign intervals at both ends (0 at the segment's first sample)."""
     band = env.model.joint_box.band
-    lo_b = down(band[:, 0] - env.eps)[:, None]
-    hi_b = up(band[:, 1] + env.eps)[:, None]
-    s_lo = np.where(qd - hi_b > 0, 1.0, -1.0)
-    s_hi = np.where(qd - lo_b < 0, -1.0, 1.0)
+    widened = IArray(down(band[:, 0] - env.eps)[:, None], up(band[:, 1] + env.eps)[:, None])
+    sg = sign_interval(IArray(qd, qd) - widened)        # the detector's rule (eq. 21)
+    s_lo, s_hi = sg.lo, sg.hi
     lo = np.minimum(s_lo, np.concatenate([s_lo[:, :1], s_lo[:, :-1]], axis=1))
     hi = np.maximum(s_hi, np.concatenate([s_hi[:, :1], s_hi[:, :-1]], axis=1))
     mid, rad = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -117,17 +116,13 @@ def momentum_pass(model: RobotModel, data: CalibrationData) -> MomentumPass:
                 arr = linear.setdefault(k, np.zeros((t_all, v.shape[0])))
                 # model order -> configured order for the per-joint groups
                 arr[a:b] = (v[perm] if v.shape[0] == n else v).T
-            mid, rad = _sign_steps(env, _segment_rows(rows, a - lg.start, b - lg.start))
+            mid, rad = _sign_steps(env, rows.values["qd"][:, a - lg.start:b - lg.start])
             out["sign_mid"][a:b] = env.filt.apply(mid, None, axis=1)[0][perm].T
             rad_f = (env.filt.apply(rad, None, axis=1)[0] if env.filt.nonneg
                      else FirStream(env.habs).push(rad))
             out["sign_rad"][a:b] = rad_f[perm].T
     return MomentumPass(out["signal"], out["lower"], out["upper"], linear, out["sign_mid"],
                         out["sign_rad"], stepped)
-
-
-def _segment_rows(rows: SampleRows, a: int, b: int) -> FloatArray:
-    return np.asarray(rows.values["qd"][:, a:b])
 
 
 def _body_rows(mp: MomentumPass, model: RobotModel, bi: int) -> FloatArray:

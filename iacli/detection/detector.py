@@ -202,7 +202,7 @@ class Detector:
                 xs, lo_f, hi_f = filt.push(p.effort[sl], lower[sl], upper[sl])
                 c0, _, _ = nom_filt.push(nominal[sl], nominal[sl], nominal[sl])
                 excess = builder.push(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0)
-                blk = DetectedBlock(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0, excess)
+                blk = DetectedBlock(p.t[sl], p.index[sl], xs, lo_f, hi_f, c0, excess, q=p.q[sl])
                 for s in sinks:
                     s.push(blk)
                 w = hi_f - lo_f

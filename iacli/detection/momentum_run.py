@@ -149,7 +149,7 @@ class MomentumRun:
             excess = self.builder.push(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
                                        mb.nominal)
             blk = DetectedBlock(p.t[sl], p.index[sl], mb.signal, mb.lower, mb.upper,
-                                mb.nominal, excess, mb.stepped)
+                                mb.nominal, excess, mb.stepped, p.q[sl])
             self.stepped += int(mb.stepped.sum())
             for s in self.sinks:
                 s.push(blk)

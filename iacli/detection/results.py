@@ -47,7 +47,8 @@ class DetectedBlock:
     ``lower``, ``upper`` (T, n) filtered, signal unit; ``residual`` (T, n) = filtered signal
     minus filtered nominal ``c_0`` (eq. 25); ``c0`` (T, n); ``excess`` (T, n) >= 0 outside;
     ``checked`` (T,) the samples actually compared (momentum form: not a segment's first
-    sample, whose signal and band are 0 before any step), ``None``: all."""
+    sample, whose signal and band are 0 before any step), ``None``: all; ``q`` (T, n) the
+    logged joint positions, rad (``None`` where not passed on)."""
 
     t: FloatArray
     index: NDArray[np.int64]
@@ -57,10 +58,24 @@ class DetectedBlock:
     c0: FloatArray
     excess: FloatArray
     checked: NDArray[np.bool_] | None = None
+    q: FloatArray | None = None
 
     @property
     def residual(self) -> FloatArray:
         return np.asarray(self.signal - self.c0)
+
+    @property
+    def outside(self) -> NDArray[np.bool_]:
+        """(T,) the sample is outside its envelope on some joint."""
+        return np.asarray(np.any(self.excess > 0, axis=1))
+
+    def take(self, rows: NDArray[np.bool_] | NDArray[np.int64] | slice) -> DetectedBlock:
+        """The block restricted to ``rows`` (a boolean mask, indices or a slice of T)."""
+        return DetectedBlock(self.t[rows], self.index[rows], self.signal[rows],
+                             self.lower[rows], self.upper[rows], self.c0[rows],
+                             self.excess[rows],
+                             None if self.checked is None else self.checked[rows],
+                             None if self.q is None else self.q[rows])
 
 
 @dataclass

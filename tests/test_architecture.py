@@ -30,7 +30,6 @@ ALLOWED: dict[str, int] = {
     # functions
     "iacli/calibration/identify.py::level2": 129,
     "iacli/cli/calibrate.py::calibrate": 117,   # option declarations are half of it
-    "iacli/cli/detect.py::detect": 83,
     "iacli/config/parse.py::parse_config": 93,           # velocity_error (issue 11)
     "iacli/detection/detector.py::Detector._prepare": 82,      # need_qdd (issue 11)
     "iacli/detection/momentum.py::MomentumEnvelope.push_rows": 104,   # issue 11

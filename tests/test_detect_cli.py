@@ -73,7 +73,8 @@ def test_collision_exit_1_with_reports(logs: dict[str, Path], tmp_path: Path) ->
     assert 0 < flag.sum() <= ev["samples_outside"]
     sig, lo, hi = (body[:, header.index(f"arm_1_joint/{k}")] for k in ("signal", "lower", "upper"))
     assert np.all((lo <= sig) & (sig <= hi))
-    assert (out / "report.md").read_text().count(".png)") == 6
+    # one figure per joint and one event page
+    assert (out / "report.md").read_text().count(".png)") == 6 + 1
     # the residual view: report.json's rms / max of envelope.csv's residual column, the
     # residual table in report.md, and two panels (absolute, residual) per figure
     res_col = body[:, header.index("arm_3_joint/residual")]
@@ -98,7 +99,7 @@ def test_collision_exit_1_with_reports(logs: dict[str, Path], tmp_path: Path) ->
             if channel.topic == "/iacli/events":
                 assert schema.name == "foxglove.Log"
                 assert "collision" in json.loads(message.data)["message"]
-    assert counts == {"/iacli/envelope": 1500, "/iacli/events": 1}
+    assert counts == {"/iacli/envelope": 1500, "/iacli/events": 1, "/joint_states": 150}
 
 
 def test_same_result_from_mcap_and_json_format(logs: dict[str, Path]) -> None:
@@ -231,7 +232,7 @@ def test_failure_while_streaming_leaves_no_partial_report(logs: dict[str, Path],
     from iacli.detection.detector import Detector
 
     def broken(self, reader, sinks=(), progress=None):  # type: ignore[no-untyped-def]
-        assert len(sinks) == 4
+        assert len(sinks) == 6   # csv, mcap, counter, event windows, plots, residuals
         raise RuntimeError("simulated failure while streaming")
 
     monkeypatch.setattr(Detector, "run", broken)

@@ -161,7 +161,8 @@ def calibrate(
         write_report,
         write_yaml,
     )
-    from iacli.reports.detect_report import ResidualBuffer, json_safe
+    from iacli.reports.detect_figures import ResidualBuffer
+    from iacli.reports.detect_report import json_safe
 
     m = parse_margin(margin)
     cfg = load_config(config)

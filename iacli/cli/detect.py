@@ -9,7 +9,16 @@ from typing import Annotated, Any
 import typer
 
 from iacli.cli.exits import handle_errors
-from iacli.cli.options import ConfigArg, MethodChoice, OutputFormat, VerboseOpt, set_verbosity
+from iacli.cli.options import (
+    ConfigArg,
+    DecimateOpt,
+    MethodChoice,
+    OutputFormat,
+    ReportLevel,
+    ReportOpt,
+    VerboseOpt,
+    set_verbosity,
+)
 from iacli.errors import EXIT_FOUND
 
 app = typer.Typer()
@@ -56,8 +65,32 @@ def _report_dirs(logs: list[Path], out: Path | None) -> list[Path | None]:
     return subs
 
 
+def _checked_outputs(config: Path, cfg: Any, logs: list[Path], out: Path | None
+                     ) -> list[Path | None]:
+    """The report directory of each log (:func:`_report_dirs`), once the logs exist and
+    no report file would replace an input (before anything is written)."""
+    from iacli.errors import LogError, UsageError
+    from iacli.io.guard import refuse_overwrite
+
+    inputs = (config, cfg.robot.urdf, *logs)
+    if out is not None:
+        refuse_overwrite("--out", out, inputs, ("summary.json",))
+    if out is not None and out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: --out must be a directory")
+    for p in logs:
+        if not p.exists():
+            raise LogError(f"{p}: log not found")
+    subs = _report_dirs(logs, out)
+    names = ("envelope.csv", "report.json", "report.md", "report.mcap",
+             "foxglove-layout.json", *(f"{j}.png" for j in cfg.joints))
+    for sub in subs:
+        if sub is not None:
+            refuse_overwrite("--out", sub, inputs, names)
+    return subs
+
+
 def _detect_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None,
-                       progress: _Progress) -> dict[str, Any]:
+                       progress: _Progress, options: dict[str, Any]) -> dict[str, Any]:
     """Run the detector on one log (:func:`iacli.app.detect.detect_log`) and, with ``out``,
     write its report there while the log streams; returns the report's JSON content."""
     from iacli.app.detect import detect_log
@@ -68,7 +101,8 @@ def _detect_and_report(det: Any, log_path: Path, config_path: Path, out: Path | 
     def sinks() -> tuple[Any, ...]:
         nonlocal report
         assert out is not None
-        report = DetectReport(out, det.cfg.joints, det.unit)
+        report = DetectReport(out, det.cfg.joints, det.unit, urdf=det.cfg.robot.urdf,
+                              **options)
         return report.sinks
 
     try:
@@ -93,8 +127,11 @@ def detect(
         metavar="LOG...", show_default=False)],
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", metavar="DIR",
-        help="Write report.json, envelope.csv, report.md + PNGs and report.mcap here (one "
-        "subdirectory per log and summary.json when several logs are given).")] = None,
+        help="Write report.json, report.md + PNGs (per joint, per event), envelope.csv, "
+        "report.mcap and foxglove-layout.json here (one subdirectory per log and "
+        "summary.json when several logs are given).")] = None,
+    report_level: ReportOpt = ReportLevel.full,
+    decimate: DecimateOpt = 1,
     fmt: Annotated[OutputFormat, typer.Option("--format", help="stdout format.")
                    ] = OutputFormat.table,
     method: Annotated[MethodChoice, typer.Option(
@@ -121,24 +158,10 @@ def detect(
     from iacli.config import load_config
     from iacli.detection.detector import Detector
     from iacli.dynamics.model import build_model
-    from iacli.errors import LogError, UsageError
-    from iacli.io.guard import refuse_overwrite
     from iacli.reports.detect_report import events_table, json_safe, write_json
 
     cfg = load_config(config)
-    if out is not None:
-        refuse_overwrite("--out", out, (config, cfg.robot.urdf, *logs), ("summary.json",))
-    if out is not None and out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: --out must be a directory")
-    for p in logs:
-        if not p.exists():
-            raise LogError(f"{p}: log not found")
-    subs = _report_dirs(logs, out)
-    names = ("envelope.csv", "report.json", "report.md", "report.mcap",
-             *(f"{j}.png" for j in cfg.joints))
-    for sub in subs:                       # before anything is written
-        if sub is not None:
-            refuse_overwrite("--out", sub, (config, cfg.robot.urdf, *logs), names)
+    subs = _checked_outputs(config, cfg, logs, out)
     det = Detector(build_model(cfg), method.value, jobs)
     reports: list[dict[str, Any]] = []
     dirs: list[str] = []
@@ -146,7 +169,8 @@ def detect(
         dirs.append(str(sub.relative_to(out)) if sub is not None and out is not None else "")
         prog = _Progress(p.name, not quiet)
         try:
-            data = _detect_and_report(det, p, config, sub, prog)
+            data = _detect_and_report(det, p, config, sub, prog,
+                                      {"level": report_level.value, "decimate": decimate})
         finally:
             prog.done()
         for w in data["warnings"]:

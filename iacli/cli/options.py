@@ -45,6 +45,23 @@ class OutputFormat(str, Enum):
     json = "json"
 
 
+class ReportLevel(str, Enum):
+    """``detect --report`` (:data:`iacli.reports.detect_report.REPORT_LEVELS`)."""
+
+    full = "full"
+    events = "events"
+    summary = "summary"
+
+
+ReportOpt = Annotated[ReportLevel, typer.Option(
+    "--report", help="With --out, what envelope.csv and report.mcap hold: full: every sample (see "
+    "--decimate); events: only the samples within 0.5 s of an outside sample; summary: "
+    "neither file is written.")]
+DecimateOpt = Annotated[int, typer.Option(
+    "--decimate", min=1, metavar="N", help="With --report full: keep every N-th sample "
+    "outside the event windows (the windows stay at full rate).")]
+
+
 class NoiseMode(str, Enum):
     """``calibrate --noise`` (checked by :func:`iacli.calibration.calibrate.validate_options`)."""
 

@@ -15,7 +15,8 @@ from iacli.calibration.evaluate import Comparison
 from iacli.config_write import dump_config, fnum
 from iacli.io.atomic import atomic_open
 from iacli.io.hashing import sha256_path
-from iacli.reports.detect_report import ResidualBuffer, write_json
+from iacli.reports.detect_figures import ResidualBuffer
+from iacli.reports.detect_report import write_json
 
 
 def short_key(key: str) -> str:

@@ -1,8 +1,10 @@
-"""Reports of ``iacli detect``: report.json, envelope.csv, report.md + PNGs, report.mcap.
+"""Reports of ``iacli detect``: report.json, envelope.csv, report.md + PNGs (one per joint,
+one per event), report.mcap (:mod:`iacli.reports.detect_mcap`) + foxglove-layout.json.
 
-The per-sample outputs (envelope.csv, report.mcap, the plot buffers) are block sinks fed
+The per-sample outputs (envelope.csv, report.mcap, the figure buffers) are block sinks fed
 while the log streams (:class:`~iacli.detection.detector.BlockSink`), so memory stays flat;
-each file is written under a temporary name and renamed when complete (atomic).
+:class:`~iacli.reports.windows.EventWindows` chooses the samples they keep; each file is
+written under a temporary name and renamed when complete (atomic).
 """
 
 from __future__ import annotations
@@ -16,9 +18,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli import __version__
-from iacli.detection.results import DetectedBlock, DetectionResult
+from iacli.detection.results import BlockSink, DetectedBlock, DetectionResult
 from iacli.io.atomic import AtomicFile, atomic_open
 from iacli.io.hashing import sha256_path
+from iacli.reports.detect_figures import EventPages, PlotBuffer, ResidualBuffer, joint_figure
+from iacli.reports.detect_mcap import McapReport, foxglove_layout
+from iacli.reports.windows import EventWindows
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -54,124 +59,6 @@ class EnvelopeCsv:
 
     def close(self) -> None:
         self.f.commit()
-
-
-class PlotBuffer:
-    """Min/max decimation of signal and bounds for the figures (bounded memory): at most
-    ``2 * bins`` points per series, merged pairwise when full."""
-
-    def __init__(self, n: int, bins: int = 3000) -> None:
-        self.bins = bins
-        self.n = n
-        self.t: list[FloatArray] = []
-        self.size = 1          # samples per bin
-        self._rows: list[FloatArray] = []   # each (k, 1 + 6n): t, min/max of sig, lo, hi
-        self._pending: FloatArray | None = None
-
-    def push(self, b: DetectedBlock) -> None:
-        data = np.concatenate([b.t[:, None], b.signal, b.lower, b.upper], axis=1)
-        if self._pending is not None:
-            data = np.concatenate([self._pending, data])
-            self._pending = None
-        full = (len(data) // self.size) * self.size
-        if full < len(data):
-            self._pending = data[full:]
-            data = data[:full]
-        if len(data):
-            self._rows.append(self._reduce(data, self.size))
-        total = sum(len(r) for r in self._rows)
-        if total > 2 * self.bins:
-            merged = np.concatenate(self._rows)
-            if len(merged) % 2:
-                merged, tail = merged[:-1], merged[-1:]
-            else:
-                tail = merged[:0]
-            mn = np.minimum(merged[0::2], merged[1::2])
-            mx = np.maximum(merged[0::2], merged[1::2])
-            out = np.concatenate([merged[0::2, :1], mn[:, 1:1 + 3 * self.n],
-                                  mx[:, 1 + 3 * self.n:]], axis=1)
-            self._rows = [out, tail] if len(tail) else [out]
-            self.size *= 2
-
-    def _reduce(self, data: FloatArray, size: int) -> FloatArray:
-        n3 = 3 * self.n
-        if size == 1:
-            return np.concatenate([data[:, :1], data[:, 1:], data[:, 1:]], axis=1)
-        d = data.reshape(-1, size, data.shape[1])
-        return np.concatenate([d[:, 0, :1], d[:, :, 1:1 + n3].min(axis=1),
-                               d[:, :, 1:1 + n3].max(axis=1)], axis=1)
-
-    def series(self) -> FloatArray:
-        """(k, 1 + 6n): t, then min of (signal, lower, upper), then max of the same."""
-        rows = list(self._rows)
-        if self._pending is not None and len(self._pending):
-            rows.append(self._reduce(self._pending, 1))
-        return np.concatenate(rows) if rows else np.zeros((0, 1 + 6 * self.n))
-
-
-class McapReport:
-    """``report.mcap``: channel ``/iacli/envelope`` (JSON per sample: t, signal, lower, upper,
-    residual arrays in configured joint order) and ``/iacli/events`` (foxglove.Log)."""
-
-    def __init__(self, path: Path, joints: tuple[str, ...], unit: str) -> None:
-        from mcap.writer import Writer
-
-        self.f = AtomicFile(path, "wb")
-        self.w = Writer(self.f.fh)
-        self.w.start(profile="", library=f"iacli {__version__}")
-        arr = {"type": "array", "items": {"type": "number"}}
-        env_schema = self.w.register_schema(
-            name="iacli.Envelope", encoding="jsonschema",
-            data=json.dumps({"type": "object", "title": f"iacli envelope ({unit})",
-                             "properties": {"t": {"type": "number"},
-                                            "joints": {"type": "array",
-                                                       "items": {"type": "string"}},
-                                            "signal": arr, "lower": arr, "upper": arr,
-                                            "residual": arr, "outside": arr}}).encode())
-        log_schema = self.w.register_schema(
-            name="foxglove.Log", encoding="jsonschema", data=json.dumps(_FOXGLOVE_LOG).encode())
-        self.env_ch = self.w.register_channel("/iacli/envelope", "json", env_schema)
-        self.log_ch = self.w.register_channel("/iacli/events", "json", log_schema)
-        self.joints = list(joints)
-        self.seq = 0
-
-    def push(self, b: DetectedBlock) -> None:
-        res = b.residual
-        out = (b.excess > 0).astype(int)
-        for k in range(len(b.t)):
-            ns = round(float(b.t[k]) * 1e9)
-            msg = {"t": float(b.t[k]), "joints": self.joints,
-                   "signal": b.signal[k].tolist(), "lower": b.lower[k].tolist(),
-                   "upper": b.upper[k].tolist(), "residual": res[k].tolist(),
-                   "outside": out[k].tolist()}
-            self.w.add_message(self.env_ch, log_time=max(ns, 0), publish_time=max(ns, 0),
-                               data=json.dumps(msg).encode(), sequence=self.seq)
-            self.seq += 1
-
-    def close(self, result: DetectionResult) -> None:
-        for e in result.events:
-            ns = max(0, round(e.t_start * 1e9))
-            peaks = ", ".join(f"{p.joint} {p.excess:.3g} {result.unit_label} "
-                              f"({100 * p.relative:.0f} % of width)" for p in e.peaks.values())
-            msg = {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9}, "level": 4,
-                   "message": f"collision {e.t_start:.3f}-{e.t_end:.3f} s: {peaks}",
-                   "name": "iacli.detect", "file": result.path, "line": 0}
-            self.w.add_message(self.log_ch, log_time=ns, publish_time=ns,
-                               data=json.dumps(msg).encode())
-        self.w.finish()  # type: ignore[no-untyped-call]
-        self.f.commit()
-
-
-_FOXGLOVE_LOG = {
-    "title": "foxglove.Log", "type": "object",
-    "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
-                                                        "nsec": {"type": "integer"}}},
-        "level": {"type": "integer", "description": "1 debug, 2 info, 3 warning, 4 error"},
-        "message": {"type": "string"}, "name": {"type": "string"},
-        "file": {"type": "string"}, "line": {"type": "integer"},
-    },
-}
 
 
 def result_dict(result: DetectionResult, inputs: dict[str, Path]) -> dict[str, Any]:
@@ -239,98 +126,95 @@ def _json_default(o: object) -> object:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-class ResidualBuffer(PlotBuffer):
-    """A :class:`PlotBuffer` of the residual: filtered signal and bounds minus the
-    filtered nominal model ``c0`` (the band centred on the model, paper Fig. 10); it also
-    keeps per joint the residual's sum of squares and largest magnitude (signal unit)."""
+REPORT_LEVELS = ("full", "events", "summary")
+"""``--report`` levels: ``full`` every sample in envelope.csv / report.mcap (thinned to
+every ``decimate``-th outside the event windows), ``events`` only the event windows there,
+``summary`` neither file (report.json, report.md and figures only)."""
 
-    def __init__(self, n: int, bins: int = 3000) -> None:
-        super().__init__(n, bins)
-        self.count = 0
-        self.sumsq = np.zeros(n)
-        self.max_abs = np.zeros(n)
-
-    def push(self, b: DetectedBlock) -> None:
-        res = b.signal - b.c0
-        self.count += len(b.t)
-        self.sumsq += np.square(res).sum(axis=0)
-        if len(b.t):
-            self.max_abs = np.maximum(self.max_abs, np.abs(res).max(axis=0))
-        super().push(DetectedBlock(b.t, b.index, res, b.lower - b.c0, b.upper - b.c0, b.c0,
-                                   b.excess))
-
-    def summary(self, joints: tuple[str, ...]) -> dict[str, dict[str, float]]:
-        """``rms`` and ``max_abs`` of the residual per joint (signal unit)."""
-        rms = np.sqrt(self.sumsq / max(1, self.count))
-        return {"rms": dict(zip(joints, rms.tolist(), strict=True)),
-                "max_abs": dict(zip(joints, self.max_abs.tolist(), strict=True))}
+_ROLES = {"joint_states": "joint states", "controller": "controller state"}
 
 
-def _band_axes(ax: Any, buf: PlotBuffer, k: int, band: str, line: str) -> None:
-    """Signal (black) and its band (blue) of joint ``k`` from a buffer's min/max series."""
-    s = buf.series()
-    n = buf.n
-    t = s[:, 0]
-    mn, mx = s[:, 1:1 + 3 * n], s[:, 1 + 3 * n:]
-    ax.fill_between(t, mn[:, n + k], mx[:, 2 * n + k], color="tab:blue", alpha=0.25, lw=0,
-                    label=band)
-    ax.plot(t, mn[:, n + k], color="tab:blue", lw=0.6)
-    ax.plot(t, mx[:, 2 * n + k], color="tab:blue", lw=0.6)
-    ax.fill_between(t, mn[:, k], mx[:, k], color="k", alpha=0.8, lw=0.6, label=line)
+def shown_path(path: str | Path) -> str:
+    """A path as the user reads it: relative to the working directory when below it."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return str(p)
 
 
-def event_figure(path: Path, buf: PlotBuffer, result: DetectionResult, k: int,
-                 resid: PlotBuffer | None = None) -> None:
-    """One joint: filtered signal against its filtered thresholds (the paper's Fig. 10
-    idea) and, with ``resid`` (a :class:`ResidualBuffer`), below it the residual against
-    the guaranteed band centred on the nominal model; events shaded."""
-    import matplotlib
+def _topics_text(topics: dict[str, str]) -> str:
+    return ", ".join(f"{_ROLES.get(role, role)} `{topic}`"
+                     for role, topic in topics.items()) or "-"
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    rows = 1 if resid is None else 2
-    fig, axes = plt.subplots(rows, 1, figsize=(9.0, 2.8 * rows), sharex=True, squeeze=False)
-    _band_axes(axes[0, 0], buf, k, "filtered envelope", "filtered signal")
-    if resid is not None:
-        ax = axes[1, 0]
-        _band_axes(ax, resid, k, "guaranteed band - nominal model",
-                   "residual (filtered signal - filtered nominal model)")
-        ax.axhline(0.0, color="0.5", lw=0.5)
-    for ax in axes[:, 0]:
-        for e in result.events:
-            if result.joints[k] in e.peaks:
-                ax.axvspan(e.t_start, max(e.t_end, e.t_start + 1e-3), color="tab:red",
-                           alpha=0.3)
-        ax.set_ylabel(result.unit_label, fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.legend(fontsize=7, loc="upper right")
-    axes[0, 0].set_title(result.joints[k], fontsize=9)
-    axes[-1, 0].set_xlabel("time [s]", fontsize=8)
-    fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
+def _filter_text(f: dict[str, Any]) -> str:
+    kind = f.get("kind", "?")
+    parts = [f"`{kind}`"]
+    if f.get("order"):
+        parts.append(f"order {f['order']}")
+    if f.get("cutoff_hz"):
+        parts.append(f"{f['cutoff_hz']:g} Hz")
+    if f.get("delay_s") is not None:
+        parts.append(f"delay {1e3 * f['delay_s']:.3g} ms")
+    return " ".join(parts)
+
+
+def _event_rows(data: dict[str, Any], unit: str) -> list[str]:
+    lines = ["| # | start [s] | end [s] | duration [ms] | joints | peak excess (joint) "
+             "| of its width |", "|---|---|---|---|---|---|---|"]
+    t0 = _t0(data)
+    for i, e in enumerate(data["events"], 1):
+        lines.append(f"| {i} | {e['t_start'] - t0:.3f} | {e['t_end'] - t0:.3f} | "
+                     f"{1e3 * e['duration']:.0f} | "
+                     f"{', '.join(e['joints'])} | {e['peak_excess']:.4g} {unit} "
+                     f"({e['peak_joint']}) | {_pct(e['peak_relative']).strip()} % |")
+    return lines
+
+
+def _event_pages(data: dict[str, Any], unit: str) -> list[str]:
+    pages = data.get("report", {}).get("event_pages", {})
+    if not data["events"]:
+        return []
+    lines = ["", "## Events", ""]
+    missing = [i for i in range(1, len(data["events"]) + 1) if str(i) not in pages]
+    if missing:
+        lines += [f"Event pages for the {len(pages)} events with the largest peak excess "
+                  f"relative to the width; events without one: "
+                  f"{', '.join(map(str, missing[:50]))}{' ...' if len(missing) > 50 else ''}.",
+                  ""]
+    t0 = _t0(data)
+    for i, e in enumerate(data["events"], 1):
+        if str(i) not in pages:
+            continue
+        peaks = "; ".join(f"{p['joint']} {p['excess']:.4g} {unit} {p['side']} the band "
+                          f"at {p['t'] - t0:.3f} s ({_pct(p['relative']).strip()} % of its "
+                          "width)" for p in e["peaks"])
+        lines += [f"### Event {i}: {e['t_start'] - t0:.3f}-{e['t_end'] - t0:.3f} s", "",
+                  f"{e['samples_outside']} samples outside; {peaks}.", "",
+                  f"![event {i}]({pages[str(i)]})", ""]
+    return lines
+
+
+def _t0(data: dict[str, Any]) -> float:
+    """Epoch time stamps (ROS bags) are shown from the first sample."""
+    t0 = data.get("t_first") or 0.0
+    return float(t0) if abs(t0) > 1e5 else 0.0
 
 
 def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None:
     unit = "A" if data["signal"]["unit"] == "current" else "N·m"
-    lines = [f"# iacli detect: `{data['log']}`", ""]
+    lines = [f"# iacli detect: `{shown_path(data['log'])}`", ""]
     ev = data["events"]
     lines.append(f"**{'COLLISION' if ev else 'no collision'}**: {len(ev)} event(s) in "
                  f"{data['duration_s']:.3f} s, {data['samples']['processed']} samples "
                  f"(method `{data['method']}`, {_form_text(data)}, "
-                 f"filter `{data['filter'].get('kind')}`).")
+                 f"filter {_filter_text(data['filter'])}).")
     lines.append("")
+    if _t0(data):
+        lines += [f"Times from the first sample, t0 = {_t0(data):.6f} s (log time).", ""]
     if ev:
-        lines += ["| # | start [s] | end [s] | joints | peak excess (joint) | of its width |",
-                  "|---|---|---|---|---|---|"]
-        for i, e in enumerate(ev, 1):
-            lines.append(f"| {i} | {e['t_start']:.3f} | {e['t_end']:.3f} | "
-                         f"{', '.join(e['joints'])} | {e['peak_excess']:.4g} {unit} "
-                         f"({e['peak_joint']}) | {_pct(e['peak_relative']).strip()} % |")
-        lines.append("")
+        lines += [*_event_rows(data, unit), ""]
     s = data["samples"]
     lines += ["## Input", "",
               f"- samples read {s['read']}, processed {s['processed']}; skipped: "
@@ -338,7 +222,10 @@ def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None
               f"- truncated: {'yes, ' + str(s['lost']) + ' lost' if s['truncated'] else 'no'}",
               f"- gaps: {len(data['gaps'])}, interruptions (filter restarted): "
               f"{len(data['interruptions'])}",
-              f"- topics: {data['topics'] or '-'}; time source: {data['time_source']}"]
+              f"- topics: {_topics_text(data['topics'])}; time source: "
+              f"{data['time_source']}"]
+    if data["filter"].get("sample_rate_hz"):
+        lines.append(f"- sample rate {data['filter']['sample_rate_hz']:.6g} Hz")
     for w in data["warnings"]:
         lines.append(f"- warning: {w}")
     res = data.get("residual", {})
@@ -352,48 +239,132 @@ def write_markdown(path: Path, data: dict[str, Any], figures: list[str]) -> None
                      f"{unit} | {rr} |")
     lines += ["", "The residual is the filtered signal minus the filtered nominal model; "
               "an event is a residual outside the guaranteed band (lower plot of each "
-              "figure).", "", "## Signal against thresholds", ""]
+              "figure).", *_event_pages(data, unit), "", "## Signal against thresholds", ""]
     lines += [f"![{f}]({f})" for f in figures]
-    lines += ["", "## Inputs", ""]
+    lines += ["", *_files_md(data), "## Inputs", ""]
     for name, info in data["inputs"].items():
-        lines.append(f"- {name}: `{info['path']}` sha256 `{info['sha256']}`")
+        lines.append(f"- {name}: `{shown_path(info['path'])}` sha256 `{info['sha256']}`")
     with atomic_open(path) as fh:
         fh.write("\n".join(lines) + "\n")
 
 
-class DetectReport:
-    """The files of one log's report under ``out``: envelope.csv, report.mcap and the plot
-    buffer are block sinks (:attr:`sinks`) fed while the log streams; :meth:`write` then
-    completes them and writes the figures, report.json and report.md; :meth:`abort`
-    removes the partial files of a failed run."""
+def _files_md(data: dict[str, Any]) -> list[str]:
+    rep = data.get("report")
+    if not rep:
+        return []
+    what = {"full": "every sample" if rep["decimate"] <= 1 else
+            f"every {rep['decimate']}th sample outside the event windows, every sample in them",
+            "events": "the event windows only", "summary": "not written"}[rep["level"]]
+    lines = ["## Files", "",
+             f"- report level `{rep['level']}`: envelope.csv and report.mcap hold {what} "
+             f"({rep['samples_written']} of {data['samples']['processed']} samples; event "
+             f"windows: {rep['pad_s']:g} s around the outside samples)"]
+    if rep["level"] != "summary":
+        lines.append("- report.mcap opens in Foxglove with `foxglove-layout.json` "
+                     "(plots by joint name: `/iacli/envelope.joints.<joint>.residual`)")
+    return [*lines, ""]
 
-    def __init__(self, out: Path, joints: tuple[str, ...], unit: str) -> None:
+
+class _Counter:
+    """A block sink counting samples."""
+
+    def __init__(self) -> None:
+        self.samples = 0
+
+    def push(self, b: DetectedBlock) -> None:
+        self.samples += len(b.t)
+
+
+class DetectReport:
+    """The files of one log's report under ``out``; :attr:`sinks` are fed while the log
+    streams; :meth:`write` then completes them and writes the figures, report.json and
+    report.md; :meth:`abort` removes the partial files of a failed run.
+
+    ``level`` (:data:`REPORT_LEVELS`) and ``decimate`` choose what envelope.csv and
+    report.mcap hold; the samples within ``pad`` s of an outside sample are always there
+    at full rate (except at ``summary``, which writes neither file). ``event_pages``: the
+    number of event windows with a page (a zoomed figure), the largest first."""
+
+    def __init__(self, out: Path, joints: tuple[str, ...], unit: str, *, level: str = "full",
+                 decimate: int = 1, pad: float = 0.5, event_pages: int = 16,
+                 urdf: Path | None = None) -> None:
+        if level not in REPORT_LEVELS:
+            raise ValueError(f"report level {level!r}: not one of {REPORT_LEVELS}")
+        if decimate < 1:
+            raise ValueError(f"decimate must be >= 1, got {decimate}")
         out.mkdir(parents=True, exist_ok=True)
+        # files of an earlier run into ``out`` that this one would not replace
+        stale = [*out.glob("event-[0-9][0-9][0-9]*.png")]
+        if level == "summary":
+            stale += [out / n for n in ("envelope.csv", "report.mcap", "foxglove-layout.json")]
+        for f in stale:
+            if f.is_file():
+                f.unlink()
         self.out = out
         self.joints = joints
-        self.csv = EnvelopeCsv(out / "envelope.csv", joints, unit)
-        self.mcap = McapReport(out / "report.mcap", joints, unit)
+        self.unit = unit
+        self.level, self.decimate, self.pad, self.urdf = level, decimate, pad, urdf
+        self.csv = EnvelopeCsv(out / "envelope.csv", joints, unit) if level != "summary" else None
+        self.mcap = McapReport(out / "report.mcap", joints, unit) if level != "summary" else None
+        files: list[BlockSink] = [f for f in (self.csv, self.mcap) if f is not None]
         self.plots = PlotBuffer(len(joints))
         self.resid = ResidualBuffer(len(joints))
+        self.pages = EventPages(len(joints), pad, keep=event_pages)
+        self.windows = EventWindows([self.pages, *files] if level == "events" else
+                                    [self.pages], pad, every=0)
+        self.thinned = (EventWindows(files, pad, every=decimate)
+                        if level == "full" and decimate > 1 else None)
+        direct = files if level == "full" and decimate == 1 else []
+        self._counter = _Counter() if direct else None
+        self._sinks: tuple[BlockSink, ...] = (
+            *direct, *(s for s in (self.thinned, self._counter) if s is not None),
+            self.windows, self.plots, self.resid)
 
     @property
-    def sinks(self) -> tuple[EnvelopeCsv, McapReport, PlotBuffer, ResidualBuffer]:
-        return self.csv, self.mcap, self.plots, self.resid
+    def sinks(self) -> tuple[BlockSink, ...]:
+        return self._sinks
 
     def abort(self) -> None:
         for f in (self.csv, self.mcap):
-            f.f.abort()
+            if f is not None:
+                f.f.abort()
+
+    def _written(self) -> int:
+        if self.level == "summary":
+            return 0
+        if self._counter is not None:
+            return self._counter.samples
+        src = self.thinned if self.thinned is not None else self.windows
+        return src.kept
 
     def write(self, result: DetectionResult, data: dict[str, Any]) -> None:
         """Complete the files for ``result`` (whose report.json content is ``data``)."""
-        self.csv.close()
-        self.mcap.close(result)
+        for w in (self.thinned, self.windows):
+            if w is not None:
+                w.close()
+        if self.csv is not None:
+            self.csv.close()
+        if self.mcap is not None:
+            self.mcap.close(result)
+            layout = foxglove_layout(self.joints, result.unit_label, self.urdf)
+            write_json(self.out / "foxglove-layout.json", layout)
         figures = []
         for k, joint in enumerate(self.joints):
             name = f"{joint}.png"
-            event_figure(self.out / name, self.plots, result, k, self.resid)
+            joint_figure(self.out / name, self.plots, result, k, self.resid)
             figures.append(name)
-        data = {**data, "residual": self.resid.summary(self.joints)}
+        pages: dict[str, str] = {}   # at most event_pages, the largest relative excess first
+        ranked = sorted(enumerate(result.events, 1), key=lambda ie: -ie[1].max_relative)
+        for i, e in ranked:
+            name = f"event-{i:03d}.png"
+            if len(pages) < self.pages.keep and self.pages.figure(self.out / name, result, e):
+                pages[str(i)] = name
+        pages = dict(sorted(pages.items(), key=lambda kv: int(kv[0])))
+        data = {**data, "residual": self.resid.summary(self.joints),
+                "report": {"level": self.level, "decimate": self.decimate, "pad_s": self.pad,
+                           "samples_written": self._written(),
+                           "samples_in_event_windows": self.windows.in_windows,
+                           "event_pages": pages}}
         write_json(self.out / "report.json", data)
         write_markdown(self.out / "report.md", data, figures)
 

@@ -157,7 +157,7 @@ def test_mcap_is_foxglove_native_and_the_layout_opens_it(
         assert isinstance(_resolve(msgs[topic][0], p[len(topic) + 1:]), (int, float))
     assert layout["configById"]["RosOut!events"]["topicToRender"] == "/iacli/events"
     urdf = layout["configById"]["3D!robot"]["layers"]["urdf"]
-    assert Path(urdf["filePath"]).is_file() and urdf["jointStatesTopic"] == "/joint_states"
+    assert Path(urdf["filePath"]).is_file() and urdf["jointStateTopic"] == "/joint_states"
     panels = set(re.findall(r"[A-Za-z0-9]+![A-Za-z0-9]+", json.dumps(layout["layout"])))
     tabs = layout["configById"]["Tab!joints"]["tabs"]
     panels |= set(re.findall(r"[A-Za-z0-9]+![A-Za-z0-9]+", json.dumps(tabs)))
@@ -195,22 +195,28 @@ class _Collect:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_event_windows_match_brute_force(seed: int) -> None:
-    """Any split of the stream into blocks, gaps in time, pads and strides: the samples
-    passed on are exactly those within pad of an outside sample or on the stride."""
+    """Any split of the stream into blocks, gaps in time, pads, bridges and strides: the
+    samples passed on are exactly those within pad of an outside sample, between two
+    outside samples at most bridge apart, or on the stride."""
     rng = np.random.default_rng(seed)
     T = 3000
     t = np.cumsum(rng.choice([0.001, 0.001, 0.001, 0.3], size=T))
     out = rng.random(T) < 0.003
     pad = float(rng.choice([0.0, 0.01, 0.5]))
     every = int(rng.choice([0, 1, 5]))
+    bridge = float(rng.choice([0.0, 0.3, 2.0]))
     blk = _block(t, out)
     sink = _Collect()
-    win = EventWindows([sink], pad, every)
+    win = EventWindows([sink], pad, every, bridge)
     cuts = np.sort(rng.choice(np.arange(1, T), size=12, replace=False))
     for a, b in zip([0, *cuts], [*cuts, T], strict=True):
         win.push(blk.take(slice(a, b)))
     win.close()
-    near = np.array([bool(np.any(np.abs(t[out] - x) <= pad)) for x in t])
+    t_out = t[out]
+    near = np.array([bool(np.any(np.abs(t_out - x) <= pad))
+                     or (np.any(t_out <= x) and np.any(t_out >= x)
+                         and t_out[t_out >= x].min() - t_out[t_out <= x].max() <= bridge)
+                     for x in t])
     want = near | ((np.arange(T) % every == 0) if every else False)
     assert sink.index == np.flatnonzero(want).tolist()
     assert win.kept == want.sum() and win.in_windows == near.sum() and win.seen == T
@@ -248,3 +254,54 @@ def test_docs_layout_is_current() -> None:
     cfg = load_config(ROOT / "configs" / "lwa4p_detect.yaml")
     shipped = json.loads((ROOT / "docs" / "foxglove-layout-lwa4p.json").read_text())
     assert shipped == foxglove_layout(cfg.joints, "A")
+
+
+def test_evicted_windows_give_no_rank() -> None:
+    """An event whose window was not kept has no rank (and so no page); the kept ones are
+    ranked by their window's largest excess / width."""
+    pages = EventPages(2, pad=0.1, keep=1)
+    t = np.arange(4000) * 0.001
+    out = np.zeros(len(t), bool)
+    out[[1000, 3000]] = True
+    blk = _block(t, out)
+    ex = blk.excess.copy()
+    ex[3000, 1] = 3.0                       # the second window's peak is larger
+    blk = DetectedBlock(blk.t, blk.index, blk.signal, blk.lower, blk.upper, blk.c0, ex)
+    win = EventWindows([pages], 0.1, 0)
+    win.push(blk)
+    win.close()
+    from iacli.detection.events import Event
+
+    first, second = Event(1.0, 1.0, 1000, 1000), Event(3.0, 3.0, 3000, 3000)
+    assert pages.rank(first) is None and pages.rank(second) == 1.5
+
+
+def test_earlier_report_files(full: tuple[Path, dict[str, Any]], hit_log: Path,
+                              tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A new report removes the earlier one's event pages only once it is complete, and
+    never a file that is not an iacli page; a failed run leaves the earlier report whole."""
+    import shutil
+
+    out = tmp_path / "rep"
+    shutil.copytree(full[0], out)
+    (out / "event-2024-06-01.png").write_bytes(b"a user's photo")
+    (out / "event-007.png").write_bytes(b"not listed in report.json")
+    from iacli.detection.detector import Detector
+
+    def broken(self, reader, sinks=(), progress=None):  # type: ignore[no-untyped-def]
+        raise RuntimeError("simulated failure while streaming")
+
+    with monkeypatch.context() as m:
+        m.setattr(Detector, "run", broken)
+        res = runner.invoke(app, ["detect", str(CONFIG), str(hit_log), "--out", str(out),
+                                  "--quiet", "--report", "summary"])
+        assert res.exit_code == 3
+    for name in ("event-001.png", "event-002.png", "envelope.csv", "report.mcap"):
+        assert (out / name).is_file(), name
+    # a complete summary-level run: the old per-sample files go, the pages are redrawn
+    rep = _run(hit_log, out, "--report", "summary")
+    assert rep["report"]["event_pages"] == {"1": "event-001.png", "2": "event-002.png"}
+    assert not (out / "envelope.csv").exists() and not (out / "report.mcap").exists()
+    assert (out / "event-2024-06-01.png").read_bytes() == b"a user's photo"
+    assert (out / "event-007.png").exists()
+    assert rep["report"]["decimate"] is None

@@ -274,6 +274,12 @@ class EventPages:
         self._close()
         return sorted(self._heap, key=lambda w: w.t_first)
 
+    def rank(self, event: Event) -> float | None:
+        """The largest excess relative to the width in the kept window that holds
+        ``event``'s first outside sample (``None``: not kept)."""
+        wins = [w.peak for w in self.windows() if w.t_first <= event.t_start <= w.t_last]
+        return max(wins) if wins else None
+
     def figure(self, path: Path, result: DetectionResult, event: Event) -> bool:
         """The page figure of ``event``: per joint involved, its signal, envelope and
         nominal model (left) and residual against the guaranteed band (right), ``pad`` s

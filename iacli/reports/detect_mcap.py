@@ -140,7 +140,7 @@ class McapReport:
                                  b.lower - b.c0, b.upper - b.c0, out)):
             cols[:, :, i] = arr
         rows = cols.reshape(len(b.t), -1)
-        finite = np.all(np.isfinite(rows), axis=1)
+        finite = np.all(np.isfinite(rows), axis=1) & np.isfinite(b.t)
         collide = np.any(out, axis=1)
         for k in range(len(b.t)):
             t = float(b.t[k])
@@ -234,7 +234,7 @@ def foxglove_layout(joints: tuple[str, ...], unit_label: str,
     config["3D!robot"] = {"followMode": "follow-pose", "layers": {
         "urdf": {"layerId": "foxglove.Urdf", "instanceId": "urdf", "label": "robot",
                  "sourceType": "filePath", "filePath": "" if urdf is None else str(urdf),
-                 "controlMode": "jointStates", "jointStatesTopic": JOINT_STATES_TOPIC,
+                 "controlMode": "jointStates", "jointStateTopic": JOINT_STATES_TOPIC,
                  "visible": True}}}
     side = {"first": "3D!robot", "second": {"first": "Plot!collision",
                                             "second": "RosOut!events",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 from pathlib import Path
 from typing import Any
 
@@ -132,6 +133,7 @@ every ``decimate``-th outside the event windows), ``events`` only the event wind
 ``summary`` neither file (report.json, report.md and figures only)."""
 
 _ROLES = {"joint_states": "joint states", "controller": "controller state"}
+_PAGE = re.compile(r"event-\d{3,}\.png")
 
 
 def shown_path(path: str | Path) -> str:
@@ -252,13 +254,17 @@ def _files_md(data: dict[str, Any]) -> list[str]:
     rep = data.get("report")
     if not rep:
         return []
-    what = {"full": "every sample" if rep["decimate"] <= 1 else
-            f"every {rep['decimate']}th sample outside the event windows, every sample in them",
-            "events": "the event windows only", "summary": "not written"}[rep["level"]]
+    if rep["level"] == "summary":
+        what = "are not written (report level `summary`)"
+    else:
+        kept = ("every sample" if rep["level"] == "full" and (rep["decimate"] or 1) <= 1 else
+                f"every sample of the event windows and 1 in {rep['decimate']} elsewhere"
+                if rep["level"] == "full" else "the event windows only")
+        what = (f"hold {kept} (report level `{rep['level']}`: {rep['samples_written']} of "
+                f"{data['samples']['processed']} samples)")
     lines = ["## Files", "",
-             f"- report level `{rep['level']}`: envelope.csv and report.mcap hold {what} "
-             f"({rep['samples_written']} of {data['samples']['processed']} samples; event "
-             f"windows: {rep['pad_s']:g} s around the outside samples)"]
+             f"- envelope.csv and report.mcap {what}; event windows: {rep['pad_s']:g} s "
+             f"around the outside samples, {rep['samples_in_event_windows']} samples"]
     if rep["level"] != "summary":
         lines.append("- report.mcap opens in Foxglove with `foxglove-layout.json` "
                      "(plots by joint name: `/iacli/envelope.joints.<joint>.residual`)")
@@ -282,24 +288,21 @@ class DetectReport:
 
     ``level`` (:data:`REPORT_LEVELS`) and ``decimate`` choose what envelope.csv and
     report.mcap hold; the samples within ``pad`` s of an outside sample are always there
-    at full rate (except at ``summary``, which writes neither file). ``event_pages``: the
-    number of event windows with a page (a zoomed figure), the largest first."""
+    at full rate (except at ``summary``, which writes neither file), and so are the pauses
+    shorter than ``merge_gap`` between them (one event, one window). ``event_pages``: the
+    most events with a page (a zoomed figure): those in the windows with the largest
+    excess relative to the width. Files of an earlier report in ``out`` that this one does
+    not replace (its event pages, and at ``summary`` envelope.csv / report.mcap) are
+    removed once this one is complete."""
 
     def __init__(self, out: Path, joints: tuple[str, ...], unit: str, *, level: str = "full",
                  decimate: int = 1, pad: float = 0.5, event_pages: int = 16,
-                 urdf: Path | None = None) -> None:
+                 urdf: Path | None = None, merge_gap: float = 0.0) -> None:
         if level not in REPORT_LEVELS:
             raise ValueError(f"report level {level!r}: not one of {REPORT_LEVELS}")
         if decimate < 1:
             raise ValueError(f"decimate must be >= 1, got {decimate}")
         out.mkdir(parents=True, exist_ok=True)
-        # files of an earlier run into ``out`` that this one would not replace
-        stale = [*out.glob("event-[0-9][0-9][0-9]*.png")]
-        if level == "summary":
-            stale += [out / n for n in ("envelope.csv", "report.mcap", "foxglove-layout.json")]
-        for f in stale:
-            if f.is_file():
-                f.unlink()
         self.out = out
         self.joints = joints
         self.unit = unit
@@ -311,8 +314,8 @@ class DetectReport:
         self.resid = ResidualBuffer(len(joints))
         self.pages = EventPages(len(joints), pad, keep=event_pages)
         self.windows = EventWindows([self.pages, *files] if level == "events" else
-                                    [self.pages], pad, every=0)
-        self.thinned = (EventWindows(files, pad, every=decimate)
+                                    [self.pages], pad, every=0, bridge=merge_gap)
+        self.thinned = (EventWindows(files, pad, every=decimate, bridge=merge_gap)
                         if level == "full" and decimate > 1 else None)
         direct = files if level == "full" and decimate == 1 else []
         self._counter = _Counter() if direct else None
@@ -337,8 +340,9 @@ class DetectReport:
         src = self.thinned if self.thinned is not None else self.windows
         return src.kept
 
-    def write(self, result: DetectionResult, data: dict[str, Any]) -> None:
-        """Complete the files for ``result`` (whose report.json content is ``data``)."""
+    def write(self, result: DetectionResult, data: dict[str, Any]) -> dict[str, Any]:
+        """Complete the files for ``result`` (``data``: :func:`result_dict`); returns the
+        content of report.json (``data`` with ``residual`` and ``report``)."""
         for w in (self.thinned, self.windows):
             if w is not None:
                 w.close()
@@ -353,20 +357,48 @@ class DetectReport:
             name = f"{joint}.png"
             joint_figure(self.out / name, self.plots, result, k, self.resid)
             figures.append(name)
-        pages: dict[str, str] = {}   # at most event_pages, the largest relative excess first
-        ranked = sorted(enumerate(result.events, 1), key=lambda ie: -ie[1].max_relative)
-        for i, e in ranked:
-            name = f"event-{i:03d}.png"
-            if len(pages) < self.pages.keep and self.pages.figure(self.out / name, result, e):
-                pages[str(i)] = name
-        pages = dict(sorted(pages.items(), key=lambda kv: int(kv[0])))
+        pages = self._pages(result)
         data = {**data, "residual": self.resid.summary(self.joints),
-                "report": {"level": self.level, "decimate": self.decimate, "pad_s": self.pad,
-                           "samples_written": self._written(),
+                "report": {"level": self.level,
+                           "decimate": self.decimate if self.level == "full" else None,
+                           "pad_s": self.pad, "samples_written": self._written(),
                            "samples_in_event_windows": self.windows.in_windows,
                            "event_pages": pages}}
+        stale = self._stale(set(pages.values()))
         write_json(self.out / "report.json", data)
         write_markdown(self.out / "report.md", data, figures)
+        for f in stale:
+            f.unlink(missing_ok=True)
+        return data
+
+    def _pages(self, result: DetectionResult) -> dict[str, str]:
+        """Draw the event pages: at most ``event_pages``, the events of the windows with
+        the largest excess relative to the width first; event number -> file name."""
+        ranked = [(-r, i, e) for i, e in enumerate(result.events, 1)
+                  if (r := self.pages.rank(e)) is not None]
+        pages = {}
+        for _, i, e in sorted(ranked, key=lambda x: (x[0], x[1]))[:self.pages.keep]:
+            name = f"event-{i:03d}.png"
+            if self.pages.figure(self.out / name, result, e):
+                pages[i] = name
+        return {str(i): pages[i] for i in sorted(pages)}
+
+    def _stale(self, keep: set[str]) -> list[Path]:
+        """Files of the earlier report in ``out`` that this one does not replace: the event
+        pages its report.json lists (only names iacli gives them), and at ``summary``
+        envelope.csv, report.mcap and foxglove-layout.json."""
+        old: list[Path] = []
+        try:
+            prev = json.loads((self.out / "report.json").read_text(encoding="utf-8"))
+            names = prev.get("report", {}).get("event_pages", {}).values()
+        except (OSError, ValueError, AttributeError):
+            names = []
+        old += [self.out / n for n in names
+                if isinstance(n, str) and _PAGE.fullmatch(n) and n not in keep]
+        if self.level == "summary":
+            old += [self.out / n for n in ("envelope.csv", "report.mcap",
+                                           "foxglove-layout.json")]
+        return [f for f in old if f.is_file()]
 
 
 def _form_text(data: dict[str, Any]) -> str:

@@ -2,9 +2,10 @@
 windows, always at the log's full rate) and, elsewhere, every ``every``-th sample.
 
 :class:`EventWindows` is a block sink in front of other sinks (envelope.csv, report.mcap,
-the event pages): it holds the last ``pad`` seconds of the stream back until it knows
-whether an outside sample follows within ``pad``, so the windows reach ``pad`` s before an
-event's first outside sample and ``pad`` s after its last; memory is ``pad`` s of samples.
+the event pages): it holds the last ``max(pad, bridge)`` seconds of the stream back until
+it knows whether an outside sample follows, so the windows reach ``pad`` s before an
+event's first outside sample and ``pad`` s after its last, and span the pauses of up to
+``bridge`` s between outside samples (the events' ``merge_gap``: one event, one window).
 """
 
 from __future__ import annotations
@@ -35,17 +36,20 @@ def concat_blocks(blocks: Sequence[DetectedBlock]) -> DetectedBlock:
 
 class EventWindows:
     """A block sink that passes on to ``sinks`` the samples within ``pad`` s (log time) of
-    an outside sample (any joint's excess > 0) and, with ``every`` >= 1, the samples whose
-    log sample number is a multiple of ``every``; the others are dropped. ``every = 1``
-    passes every sample, ``0`` only the windows. Blocks reach ``sinks`` in log order,
-    ``pad`` s late; :meth:`close` passes the rest on (call it before closing ``sinks``).
-    ``kept`` / ``seen`` count samples (for the report)."""
+    an outside sample (any joint's excess > 0) or between two outside samples at most
+    ``bridge`` s apart and, with ``every`` >= 1, the samples whose log sample number is a
+    multiple of ``every``; the others are dropped. ``every = 1`` passes every sample, ``0``
+    only the windows. Blocks reach ``sinks`` in log order, ``max(pad, bridge)`` s late;
+    :meth:`close` passes the rest on (call it before closing ``sinks``). ``kept`` /
+    ``seen`` / ``in_windows`` count samples (for the report)."""
 
-    def __init__(self, sinks: Sequence[BlockSink], pad: float = 0.5, every: int = 0) -> None:
-        if pad < 0 or every < 0:
-            raise ValueError("pad and every must be >= 0")
+    def __init__(self, sinks: Sequence[BlockSink], pad: float = 0.5, every: int = 0,
+                 bridge: float = 0.0) -> None:
+        if pad < 0 or every < 0 or bridge < 0:
+            raise ValueError("pad, every and bridge must be >= 0")
         self.sinks = tuple(sinks)
         self.pad = float(pad)
+        self.bridge = float(bridge)
         self.every = int(every)
         self.kept = 0
         self.seen = 0
@@ -66,7 +70,8 @@ class EventWindows:
         blk = concat_blocks(self._pending)
         t = blk.t
         # a sample is decided once the log has passed it by more than pad (time increases)
-        n = len(t) if final else int(np.searchsorted(t, t[-1] - self.pad, side="left"))
+        ahead = max(self.pad, self.bridge)
+        n = len(t) if final else int(np.searchsorted(t, t[-1] - ahead, side="left"))
         self._pending = [blk] if n == 0 else ([blk.take(slice(n, None))] if n < len(t) else [])
         if n == 0:
             return
@@ -81,7 +86,7 @@ class EventWindows:
             prev = np.full(n, -np.inf)
             nxt = np.full(n, np.inf)
         prev = np.maximum(prev, self._last_out)
-        window = (td - prev <= self.pad) | (nxt - td <= self.pad)
+        window = (td - prev <= self.pad) | (nxt - td <= self.pad) | (nxt - prev <= self.bridge)
         keep = window.copy()
         if self.every >= 1:
             keep |= (blk.index[:n] % self.every) == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -19,30 +20,59 @@ from iacli.cli.options import (
     VerboseOpt,
     set_verbosity,
 )
-from iacli.errors import EXIT_FOUND
 
 app = typer.Typer()
 
-EXIT_COLLISION = EXIT_FOUND
 
 
 class _Progress:
-    """A one-line sample counter on stderr (only on a terminal)."""
+    """One status line on stderr (only on a terminal): with several logs, logs done of the
+    total and an ETA; locally, the current log's sample count."""
 
-    def __init__(self, name: str, enabled: bool) -> None:
-        self.name = name
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total = total
         self.enabled = enabled and sys.stderr.isatty()
-        self.last = 0
+        self.done_logs = 0
+        self.t0 = time.monotonic()
+        self.name = ""
+        self.samples = 0
+        self.width = 0
+
+    def start(self, name: str) -> None:
+        self.name, self.samples = name, 0
+        self._show()
 
     def __call__(self, samples: int) -> None:
-        if self.enabled and samples - self.last >= 50_000:
-            self.last = samples
-            sys.stderr.write(f"\r{self.name}: {samples} samples")
-            sys.stderr.flush()
+        if samples - self.samples >= 50_000:
+            self.samples = samples
+            self._show()
 
-    def done(self) -> None:
-        if self.enabled and self.last:
-            sys.stderr.write("\r" + " " * (len(self.name) + 24) + "\r")
+    def log_done(self, done: int) -> None:
+        self.done_logs = done
+        self.name, self.samples = "", 0
+        self._show()
+
+    def _show(self) -> None:
+        if not self.enabled:
+            return
+        parts = []
+        if self.total > 1:
+            eta = ""
+            if self.done_logs:
+                left = (time.monotonic() - self.t0) / self.done_logs * (self.total
+                                                                         - self.done_logs)
+                eta = f", ETA {int(left) // 60}:{int(left) % 60:02d}"
+            parts.append(f"[{self.done_logs}/{self.total} logs{eta}]")
+        if self.name:
+            parts.append(f"{self.name}: {self.samples} samples" if self.samples else self.name)
+        text = " ".join(parts)
+        sys.stderr.write("\r" + text.ljust(self.width))
+        sys.stderr.flush()
+        self.width = len(text)
+
+    def close(self) -> None:
+        if self.enabled and self.width:
+            sys.stderr.write("\r" + " " * self.width + "\r")
             sys.stderr.flush()
 
 
@@ -89,35 +119,6 @@ def _checked_outputs(config: Path, cfg: Any, logs: list[Path], out: Path | None
     return subs
 
 
-def _detect_and_report(det: Any, log_path: Path, config_path: Path, out: Path | None,
-                       progress: _Progress, options: dict[str, Any]) -> dict[str, Any]:
-    """Run the detector on one log (:func:`iacli.app.detect.detect_log`) and, with ``out``,
-    write its report there while the log streams; returns the report's JSON content."""
-    from iacli.app.detect import detect_log
-    from iacli.reports.detect_report import DetectReport, result_dict
-
-    report: DetectReport | None = None
-
-    def sinks() -> tuple[Any, ...]:
-        nonlocal report
-        assert out is not None
-        report = DetectReport(out, det.cfg.joints, det.unit, urdf=det.cfg.robot.urdf,
-                              **options)
-        return report.sinks
-
-    try:
-        run = detect_log(det, log_path, config_path, sinks if out is not None else None,
-                         progress)
-    except BaseException:
-        if report is not None:
-            report.abort()
-        raise
-    data = result_dict(run.result, run.inputs)
-    if report is not None:
-        report.write(run.result, data)
-    return data
-
-
 @app.command()
 @handle_errors
 def detect(
@@ -141,8 +142,13 @@ def detect(
         "--jobs", "-j", min=0, help="Parallel workers for long logs (per-sample form: "
         "processes, one BLAS thread each; momentum form: threads computing the next "
         "block's rows); same results; 0: one per available CPU.")] = 0,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", metavar="ADDRESS", help="Run one task per log on Dask: a scheduler "
+        "address (tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); "
+        "workers write the reports, so paths must be the same on every worker. Needs "
+        "iacli[dask].")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q",
-                                        help="No progress counter on stderr.")] = False,
+                                        help="No progress line on stderr.")] = False,
     verbose: VerboseOpt = False,
 ) -> None:
     """Replay logs through the filtered interval collision detector.
@@ -151,45 +157,106 @@ def detect(
     filtered guaranteed envelope on any joint is a collision; in free motion inside the
     declared uncertainty no alarm is possible. Exit codes: 0 no collision, 1 collision
     detected, 2 bad input (including a log without a usable sample), 3 internal error.
+    With several logs each is replayed on its own (a bad log does not stop the others) and
+    the exit code is 1 if any log shows a collision, else 3 if any failed, else 2 if any
+    was bad input, else 0; summary.json and summary.md list them.
     """
     set_verbosity(verbose)
-    import json
-
     from iacli.config import load_config
-    from iacli.detection.detector import Detector
-    from iacli.dynamics.model import build_model
-    from iacli.reports.detect_report import events_table, json_safe, write_json
+    from iacli.fleet.detect import detect_logs, detector_for
 
     cfg = load_config(config)
     subs = _checked_outputs(config, cfg, logs, out)
-    det = Detector(build_model(cfg), method.value, jobs)
-    reports: list[dict[str, Any]] = []
-    dirs: list[str] = []
-    for p, sub in zip(logs, subs, strict=True):
-        dirs.append(str(sub.relative_to(out)) if sub is not None and out is not None else "")
-        prog = _Progress(p.name, not quiet)
-        try:
-            data = _detect_and_report(det, p, config, sub, prog,
-                                      {"level": report_level.value, "decimate": decimate})
-        finally:
-            prog.done()
-        for w in data["warnings"]:
-            typer.echo(f"iacli: warning: {p}: {w}", err=True)
-        reports.append(data)
-        if fmt is OutputFormat.table:
-            typer.echo(events_table(data))
-    collision = any(r["collision"] for r in reports)
-    summary = {"command": "detect", "collision": collision,
-               "logs": [{"log": r["log"], "report": name, "collision": r["collision"],
-                         "events": len(r["events"])} for r, name in zip(reports, dirs,
-                                                                         strict=True)]}
+    options = {"level": report_level.value, "decimate": decimate}
+    prog = _Progress(len(logs), not quiet)
+    t0 = time.monotonic()
+    try:
+        if scheduler is None:
+            detector_for(config, method.value, jobs)   # the config's errors once, up front
+            outcomes = _run_local(config, logs, subs, method.value, jobs, options, prog, fmt)
+        else:
+            from iacli.fleet.cluster import dask_client
+
+            with dask_client(scheduler) as client:
+                detector_for(config, method.value, jobs or 1)
+                outcomes = detect_logs(config, logs, subs, method=method.value,
+                                       jobs=jobs or 1, report=options, client=client,
+                                       on_done=lambda o, k: prog.log_done(k))
+            prog.close()
+            for o in outcomes:
+                _echo_outcome(o, fmt, len(logs))
+    finally:
+        prog.close()
+    code = _summarize(outcomes, logs, subs, out, fmt, scheduler, time.monotonic() - t0)
+    if code:
+        raise typer.Exit(code)
+
+
+def _run_local(config: Path, logs: list[Path], subs: list[Path | None], method: str, jobs: int,
+               options: dict[str, Any], prog: _Progress, fmt: OutputFormat) -> list[Any]:
+    """The logs one after the other in this process, each reported as it finishes."""
+    from iacli.fleet.detect import DetectTask, detect_one
+    from iacli.fleet.runner import run_tasks
+
+    def one(task: DetectTask) -> dict[str, Any]:
+        prog.start(task.log.name)
+        return detect_one(task, prog)
+
+    def done(outcome: Any, k: int) -> None:
+        prog.log_done(k)
+        prog.close()
+        _echo_outcome(outcome, fmt, len(logs))
+
+    tasks = [DetectTask(config, p, o, method, jobs, options) for p, o in zip(logs, subs,
+                                                                            strict=True)]
+    return run_tasks(one, tasks, on_done=done)
+
+
+def _echo_outcome(outcome: Any, fmt: OutputFormat, n_logs: int) -> None:
+    """A log's warnings, its table (``--format table``) or, for a log that could not be
+    replayed, its one error line; a single local log's error is raised as it always was
+    (the CLI's one error handler prints it)."""
+    from iacli.cli.exits import one_line
+    from iacli.reports.detect_report import events_table
+
+    p = outcome.item.log
+    if outcome.status != "ok":
+        if n_logs == 1 and outcome.exception is not None:
+            raise outcome.exception
+        err = outcome.error if str(p) in outcome.error else f"{p}: {outcome.error}"
+        label = "error: " if outcome.status == "bad_input" else ""
+        typer.echo(one_line(f"iacli: {label}{err}"), err=True)
+        return
+    for w in outcome.value["warnings"]:
+        typer.echo(f"iacli: warning: {p}: {w}", err=True)
+    if fmt is OutputFormat.table:
+        typer.echo(events_table(outcome.value))
+
+
+def _summarize(outcomes: list[Any], logs: list[Path], subs: list[Path | None],
+               out: Path | None, fmt: OutputFormat, scheduler: str | None,
+               elapsed: float) -> int:
+    """stdout JSON, summary.json / summary.md (several logs) and the exit code."""
+    import json
+
+    from iacli.fleet.detect import fleet_exit_code, summary_row
+    from iacli.reports.detect_report import json_safe
+    from iacli.reports.fleet_summary import summary_dict, write_summary
+
+    code = fleet_exit_code(outcomes)
+    dirs = [str(s.relative_to(out)) if s is not None and out is not None else ""
+            for s in subs]
+    rows = [summary_row(o, d) for o, d in zip(outcomes, dirs, strict=True)]
+    summary = summary_dict(rows, code, elapsed, scheduler)
     if fmt is OutputFormat.json:
-        typer.echo(json.dumps(json_safe(reports[0] if len(reports) == 1 else
-                                        {**summary, "reports": reports}), indent=2,
-                              allow_nan=False))
+        reports = [o.value for o in outcomes]
+        doc = reports[0] if len(logs) == 1 and reports[0] is not None else {
+            **summary, "reports": reports}
+        typer.echo(json.dumps(json_safe(doc), indent=2, allow_nan=False))
     if out is not None and len(logs) > 1:
-        write_json(out / "summary.json", summary)
-    elif out is not None and (out / "summary.json").is_file():
-        (out / "summary.json").unlink()   # stale, from an earlier run with several logs
-    if collision:
-        raise typer.Exit(EXIT_COLLISION)
+        write_summary(out, summary)
+    elif out is not None:
+        for name in ("summary.json", "summary.md"):   # stale, from a run with several logs
+            if (out / name).is_file():
+                (out / name).unlink()
+    return code

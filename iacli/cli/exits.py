@@ -22,7 +22,7 @@ MAX_LINE = 400
 """Longest error line printed (a message quoting a huge offending value is cut)."""
 
 
-def _line(text: str) -> str:
+def one_line(text: str) -> str:
     """``text`` on one line (whitespace runs collapsed), at most :data:`MAX_LINE`
     characters (the cut says how much was left out)."""
     one = " ".join(str(text).split())
@@ -45,18 +45,18 @@ def handle_errors(func: F) -> F:
             return func(*args, **kwargs)
         except IacliError as exc:
             label = "" if exc.exit_code == EXIT_FOUND else "error: "
-            typer.echo(_line(f"iacli: {label}{exc}"), err=True)
+            typer.echo(one_line(f"iacli: {label}{exc}"), err=True)
             raise typer.Exit(exc.exit_code) from None
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
-            typer.echo(_line(f"iacli: error: {where}{exc.strerror or exc}"), err=True)
+            typer.echo(one_line(f"iacli: error: {where}{exc.strerror or exc}"), err=True)
             raise typer.Exit(EXIT_BAD_INPUT) from None
         except (typer.Exit, typer.Abort, KeyboardInterrupt):
             raise
         except Exception as exc:
             if logging.getLogger().isEnabledFor(logging.INFO):
                 logging.getLogger("iacli").exception("internal error")
-            typer.echo(_line(f"iacli: internal error: {type(exc).__name__}: {exc} (a bug: "
+            typer.echo(one_line(f"iacli: internal error: {type(exc).__name__}: {exc} (a bug: "
                              "please report it; -v shows the traceback)"), err=True)
             raise typer.Exit(InternalError.exit_code) from None
 

@@ -1,0 +1,76 @@
+"""A Dask client for ``--scheduler``: a running scheduler's address, or a LocalCluster.
+
+``local`` / ``local:N``: a :class:`distributed.LocalCluster` of N worker processes (default:
+the CPUs available to this process), one thread each; anything else is the address of a
+running scheduler (``tcp://host:8786``, ``tls://...``, ``host:8786``). Dask is an optional
+dependency (``pip install 'iacli[dask]'``), imported only here.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from iacli.errors import UsageError
+
+log = logging.getLogger(__name__)
+
+_LOCAL = re.compile(r"local(?::(\d+))?")
+CONNECT_TIMEOUT_S = 20
+"""How long to wait for a remote scheduler before giving up."""
+
+
+def local_workers(spec: str) -> int | None:
+    """N of ``local[:N]`` (``local``: the available CPUs), ``None`` for an address;
+    :class:`~iacli.errors.UsageError` for ``local:0`` or ``local:x``."""
+    if not spec.startswith("local"):
+        return None
+    m = _LOCAL.fullmatch(spec)
+    if m is None or (m.group(1) is not None and int(m.group(1)) < 1):
+        raise UsageError(f"--scheduler {spec}: expected local, local:N with N >= 1, or a "
+                         "scheduler address such as tcp://host:8786")
+    if m.group(1) is not None:
+        return int(m.group(1))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:                       # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@contextmanager
+def dask_client(spec: str) -> Iterator[Any]:
+    """A connected :class:`distributed.Client` for ``spec`` (module doc), closed (and the
+    LocalCluster shut down) on exit."""
+    n = local_workers(spec)
+    if not logging.getLogger("iacli").isEnabledFor(logging.DEBUG):
+        for name in ("distributed", "dask"):       # their INFO lines are not iacli's
+            logging.getLogger(name).setLevel(logging.WARNING)
+    try:
+        import dask
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise UsageError(f"--scheduler {spec}: needs Dask (pip install 'iacli[dask]', "
+                         "or dask[distributed])") from None
+    if n is not None:
+        # a worker that dies is replaced and its task rerun once; then the task fails
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+                LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                             dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+                Client(cluster) as client:
+            log.info("LocalCluster of %d worker processes", n)
+            yield client
+        return
+    try:
+        client = Client(spec, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UsageError(f"--scheduler {spec}: cannot connect ({exc})") from None
+    try:
+        log.info("connected to %s (%d workers)", spec,
+                 len(client.scheduler_info().get("workers", {})))
+        yield client
+    finally:
+        client.close()

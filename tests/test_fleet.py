@@ -1,0 +1,185 @@
+"""Many logs at once (issue 14): each log isolated, the aggregate exit code, summary.json /
+summary.md, and the same through a Dask LocalCluster (processes), a dying worker included."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from test_detect import _true_log
+from typer.testing import CliRunner
+
+from iacli import load_config
+from iacli.cli.main import app
+from iacli.dynamics.model import build_model
+from iacli.errors import LogError
+from iacli.fleet.detect import detect_logs, fleet_exit_code
+from iacli.fleet.runner import TaskOutcome, run_tasks
+from iacli.logs.write import write_log
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "lwa4p_detect_paper.yaml"
+runner = CliRunner()
+GOOD = ("free_a.csv", "hit_a.csv", "free_b.csv", "hit_b_mcap", "free_c.csv", "hit_c.csv")
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """8 small logs: free motions and contacts (CSV and a rosbag2 MCAP), a CSV cut in the
+    middle of a line and a garbage file."""
+    tmp = tmp_path_factory.mktemp("fleet")
+    model = build_model(load_config(CONFIG))
+    joints = model.config.joints
+    paths = []
+    for k, name in enumerate(GOOD):
+        hits = ((2, 500, 525, 30.0),) if name.startswith("hit") else ()
+        chunk, _ = _true_log(model, 20 + k, t_len=900, hits=hits)
+        p = tmp / name
+        write_log(p, chunk, joints, "ros2-mcap" if name.endswith("_mcap") else "csv")
+        paths.append(p)
+    cut = tmp / "cut.csv"
+    text = paths[0].read_bytes()
+    cut.write_bytes(text[: len(text) // 2 + 7])
+    garbage = tmp / "garbage.csv"
+    garbage.write_bytes(b"\x00\xffnot a log" * 100)
+    return [*paths, cut, garbage]
+
+
+def _cli(logs: list[Path], out: Path, *extra: str) -> tuple[int, dict[str, Any], str]:
+    res = runner.invoke(app, ["detect", str(CONFIG), *map(str, logs), "--out", str(out),
+                              "--quiet", "--jobs", "1", *extra])
+    summary = json.loads((out / "summary.json").read_text())
+    return res.exit_code, summary, res.stderr
+
+
+def _events(out: Path, summary: dict[str, Any]) -> dict[str, Any]:
+    return {Path(r["log"]).name: json.loads((out / r["report"] / "report.json").read_text())
+            ["events"] for r in summary["logs"] if r["status"] == "ok"}
+
+
+@pytest.fixture(scope="module")
+def local_run(fleet: list[Path], tmp_path_factory: pytest.TempPathFactory
+              ) -> tuple[int, dict[str, Any], str, Path]:
+    out = tmp_path_factory.mktemp("local") / "rep"
+    code, summary, err = _cli(fleet, out)
+    return code, summary, err, out
+
+
+def test_a_bad_log_does_not_stop_the_others(local_run: tuple[int, dict[str, Any], str, Path]
+                                            ) -> None:
+    code, summary, err, out = local_run
+    assert code == 1                         # a collision wins over the bad input
+    by = {Path(r["log"]).name: r for r in summary["logs"]}
+    assert [Path(r["log"]).name for r in summary["logs"]] == [*GOOD, "cut.csv",
+                                                               "garbage.csv"]
+    assert by["garbage.csv"]["status"] == "bad_input" and by["garbage.csv"]["exit_code"] == 2
+    assert "garbage.csv" in by["garbage.csv"]["error"]
+    assert by["cut.csv"]["status"] == "ok" and 0 < by["cut.csv"]["samples"] < 900
+    for name in GOOD:
+        assert by[name]["status"] == "ok" and by[name]["samples"] == 900
+        assert by[name]["collision"] is name.startswith("hit"), name
+        assert (by[name]["first_event_s"] is not None) is name.startswith("hit")
+    assert summary["counts"] == {"ok": 7, "bad_input": 1, "failed": 0}
+    assert summary["exit_code"] == 1 and summary["collisions"] == 3
+    # one error line on stderr for the bad log, naming it
+    lines = [ln for ln in err.splitlines() if ln.startswith("iacli: error:")]
+    assert len(lines) == 1 and "garbage.csv" in lines[0]
+    md = (out / "summary.md").read_text()
+    assert md.count("\n| `") == 8 and "bad input" in md and "**yes**" in md
+
+
+def test_exit_code_rule(fleet: list[Path], tmp_path: Path) -> None:
+    free, garbage = fleet[0], fleet[-1]
+    assert _cli([free, garbage], tmp_path / "a")[0] == 2     # no collision, a bad log
+    assert _cli([free, fleet[2]], tmp_path / "b")[0] == 0
+
+    def outcome(status: str, collision: bool | None = None) -> TaskOutcome[Any]:
+        value = None if collision is None else {"collision": collision}
+        return TaskOutcome(None, status, value=value)
+
+    assert fleet_exit_code([outcome("ok", False), outcome("failed"),
+                            outcome("bad_input")]) == 3
+    assert fleet_exit_code([outcome("failed"), outcome("ok", True)]) == 1
+    assert fleet_exit_code([]) == 0
+
+
+def test_single_log_errors_unchanged(fleet: list[Path]) -> None:
+    res = runner.invoke(app, ["detect", str(CONFIG), str(fleet[-1]), "--quiet"])
+    assert res.exit_code == 2
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("iacli: error: ")
+
+
+def test_library_api_is_isolated_too(fleet: list[Path]) -> None:
+    outcomes = detect_logs(CONFIG, [fleet[-1], fleet[1]], jobs=1)
+    assert [o.status for o in outcomes] == ["bad_input", "ok"]
+    assert isinstance(outcomes[0].exception, LogError)
+    assert outcomes[1].value["collision"] and outcomes[1].item.log == fleet[1]
+
+
+needs_dask = pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
+                                reason="Dask is the optional iacli[dask] dependency "
+                                "(installed by .[test])")
+
+
+@pytest.fixture(scope="module")
+def client() -> Any:
+    from iacli.fleet.cluster import dask_client
+
+    with dask_client("local:2") as c:
+        yield c
+
+
+@needs_dask
+def test_cluster_gives_the_local_results(fleet: list[Path], client: Any,
+                                         local_run: tuple[int, dict[str, Any], str, Path],
+                                         tmp_path: Path) -> None:
+    code, summary, _, out = local_run
+    outs = [tmp_path / p.name for p in fleet]
+    outcomes = detect_logs(CONFIG, fleet, outs, jobs=1, client=client)
+    assert [o.status for o in outcomes] == [r["status"] for r in summary["logs"]]
+    assert fleet_exit_code(outcomes) == code == 1
+    local = _events(out, summary)
+    for o, p in zip(outcomes, fleet, strict=True):
+        if o.status == "ok":
+            assert o.value["events"] == local[p.name], p.name
+            assert json.loads((tmp_path / p.name / "report.json").read_text())["events"] \
+                == local[p.name]
+    assert "garbage.csv" in outcomes[-1].error and outcomes[-1].exit_code == 2
+
+
+@needs_dask
+def test_cli_scheduler_local(fleet: list[Path], tmp_path: Path,
+                             local_run: tuple[int, dict[str, Any], str, Path]) -> None:
+    code, summary, err = _cli(fleet[-2:], tmp_path / "rep", "--scheduler", "local:1")
+    assert code == 2 and summary["scheduler"] == "local:1"
+    assert [r["status"] for r in summary["logs"]] == ["ok", "bad_input"]
+    assert "INFO" not in err
+
+
+def _die_once(marker: str) -> str:
+    """Kill the worker process the first time (the marker file does not exist yet)."""
+    if not os.path.exists(marker):
+        Path(marker).write_text("died")
+        os._exit(1)
+    return f"ok on pid {os.getpid()}"
+
+
+def _die_always(marker: str) -> str:
+    os._exit(1)
+
+
+@needs_dask
+def test_dying_worker_is_retried_then_reported(client: Any, tmp_path: Path) -> None:
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    once = run_tasks(_die_once, [str(tmp_path / "m1")], client=client)
+    assert once[0].status == "ok" and once[0].value.startswith("ok on pid")
+    always = run_tasks(_die_always, [str(tmp_path / "m2")], client=client)
+    assert always[0].status == "failed" and always[0].exit_code == 3
+    assert "worker" in always[0].error and "died" in always[0].error

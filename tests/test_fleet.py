@@ -183,3 +183,31 @@ def test_dying_worker_is_retried_then_reported(client: Any, tmp_path: Path) -> N
     always = run_tasks(_die_always, [str(tmp_path / "m2")], client=client)
     assert always[0].status == "failed" and always[0].exit_code == 3
     assert "worker" in always[0].error and "died" in always[0].error
+
+
+@pytest.mark.parametrize("fmt", ["csv", "ros2-mcap"])
+def test_progress_knows_the_share_read(tmp_path: Path, fmt: str) -> None:
+    """detect_log's progress gets the share of the input read (CSV: bytes; rosbag2:
+    JointState messages of metadata.yaml): non-decreasing, ending at 1."""
+    import numpy as np
+
+    from iacli.app.detect import detect_log
+    from iacli.fleet.detect import detector_for
+    from iacli.logs.base import LogChunk
+
+    joints = load_config(CONFIG).joints
+    size = 70_000 if fmt == "csv" else 20_000     # CSV is parsed 32768 rows at a time
+    t = np.arange(size) * 0.002
+    q = 0.3 * np.sin(t[:, None] + np.arange(len(joints)))
+    qd = 0.3 * np.cos(t[:, None] + np.arange(len(joints)))
+    path = tmp_path / ("log.csv" if fmt == "csv" else "bag")
+    write_log(path, LogChunk(t, q, qd, np.zeros_like(q), q, qd, -q), joints, fmt)
+    seen: list[tuple[int, float | None]] = []
+    detect_log(detector_for(CONFIG, "exact", 1), path, CONFIG,
+               progress=lambda n, f: seen.append((n, f)))
+    fractions = [f for _, f in seen]
+    assert len(seen) >= 2 and all(f is not None for f in fractions)
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
+    assert seen[-1][0] == size
+    if fmt == "csv":                # a bag this short is read in one chunk
+        assert 0 < fractions[0] < 1

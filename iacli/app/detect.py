@@ -31,10 +31,12 @@ class LogDetection:
 
 def detect_log(det: Detector, log_path: Path, config_path: Path,
                sinks: SinkFactory | None = None,
-               progress: Callable[[int], None] | None = None) -> LogDetection:
+               progress: Callable[[int, float | None], None] | None = None) -> LogDetection:
     """Open ``log_path`` for ``det``'s config (:class:`~iacli.errors.LogError` if it cannot
     be used), then create the ``sinks`` and run the detector to the end of the log, feeding
-    them every processed block."""
+    them every processed block; ``progress(samples, fraction)`` after each block, with the
+    share of the input read where the reader knows it (CSV, rosbag2 with metadata.yaml),
+    else ``None``."""
     from iacli.detection.detector import log_spec
     from iacli.errors import ConfigError
     from iacli.logs import open_log
@@ -42,8 +44,14 @@ def detect_log(det: Detector, log_path: Path, config_path: Path,
     cfg = det.cfg
     reader = open_log(log_path, log_spec(cfg))
     blocks = tuple(sinks()) if sinks is not None else ()
+    fraction = getattr(reader, "fraction", None)
+
+    def step(samples: int) -> None:
+        if progress is not None:
+            progress(samples, fraction() if fraction is not None else None)
+
     try:
-        result = det.run(reader, blocks, progress)
+        result = det.run(reader, blocks, step if progress is not None else None)
     except ConfigError as exc:     # a config that does not fit this log: name the log
         if str(exc).startswith(str(log_path)):
             raise

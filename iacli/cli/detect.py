@@ -26,8 +26,10 @@ app = typer.Typer()
 
 
 class _Progress:
-    """One status line on stderr (only on a terminal): with several logs, logs done of the
-    total and an ETA; locally, the current log's sample count."""
+    """One status line on stderr (only on a terminal), at most twice a second: with several
+    logs, logs done of the total and an ETA; locally, the current log's sample count and,
+    where the reader knows its share of the input (CSV, rosbag2 with metadata.yaml), the
+    percentage and the log's ETA."""
 
     def __init__(self, total: int, enabled: bool) -> None:
         self.total = total
@@ -36,15 +38,20 @@ class _Progress:
         self.t0 = time.monotonic()
         self.name = ""
         self.samples = 0
+        self.fraction: float | None = None
+        self.t_log = self.t0
+        self.shown = 0.0
         self.width = 0
 
     def start(self, name: str) -> None:
-        self.name, self.samples = name, 0
+        self.name, self.samples, self.fraction = name, 0, None
+        self.t_log = time.monotonic()
         self._show()
 
-    def __call__(self, samples: int) -> None:
-        if samples - self.samples >= 50_000:
-            self.samples = samples
+    def __call__(self, samples: int, fraction: float | None = None) -> None:
+        now = time.monotonic()
+        if now - self.shown >= 0.5:          # at most twice a second
+            self.samples, self.fraction = samples, fraction
             self._show()
 
     def log_done(self, done: int) -> None:
@@ -61,11 +68,15 @@ class _Progress:
             if self.done_logs:
                 left = (time.monotonic() - self.t0) / self.done_logs * (self.total
                                                                          - self.done_logs)
-                eta = f", ETA {int(left) // 60}:{int(left) % 60:02d}"
+                eta = f", ETA {_mmss(left)}"
             parts.append(f"[{self.done_logs}/{self.total} logs{eta}]")
         if self.name:
             parts.append(f"{self.name}: {self.samples} samples" if self.samples else self.name)
+        if self.name and self.fraction:
+            left = (time.monotonic() - self.t_log) * (1 - self.fraction) / self.fraction
+            parts.append(f"({100 * self.fraction:.0f} %, ETA {_mmss(left)})")
         text = " ".join(parts)
+        self.shown = time.monotonic()
         sys.stderr.write("\r" + text.ljust(self.width))
         sys.stderr.flush()
         self.width = len(text)
@@ -74,6 +85,11 @@ class _Progress:
         if self.enabled and self.width:
             sys.stderr.write("\r" + " " * self.width + "\r")
             sys.stderr.flush()
+
+
+def _mmss(seconds: float) -> str:
+    s = int(seconds)
+    return f"{s // 60}:{s % 60:02d}" if s < 3600 else f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
 def _report_dirs(logs: list[Path], out: Path | None) -> list[Path | None]:

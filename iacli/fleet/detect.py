@@ -59,7 +59,8 @@ def detector_for(config: Path, method: str = "exact", jobs: int = 1) -> Any:
     return _detector(str(config.resolve()), sha256_path(config), method, jobs)
 
 
-def detect_one(task: DetectTask, progress: Callable[[int], None] | None = None
+def detect_one(task: DetectTask,
+               progress: Callable[[int, float | None], None] | None = None
                ) -> dict[str, Any]:
     """Replay ``task.log`` and, with ``task.out``, write its report there; returns the
     report's JSON content (report.json)."""

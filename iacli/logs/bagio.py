@@ -482,6 +482,13 @@ class BagReader:
         batch.bad.clear()
         yield from batch.runs()
 
+    def fraction(self) -> float | None:
+        """The share of the JointState messages read so far, where the bag's metadata
+        gives their number (rosbag2 metadata.yaml), else ``None``."""
+        if not self.expected:
+            return None
+        return min(1.0, self._js_read / self.expected)
+
     def chunks(self, size: int = 65536) -> Iterator[LogChunk]:
         """Yield chunks of at most ``size`` samples (see :class:`iacli.logs.LogReader`)."""
         if self._used:
@@ -580,6 +587,7 @@ class BagReader:
                     else:
                         batch.add_decoded(stamp, log_ns, no, names, p, v, e)
                     no += 1
+            self._js_read = no
             if len(batch) >= BATCH:
                 yield from drain(False)
         self._js_read = no

@@ -26,7 +26,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -76,6 +76,7 @@ class CsvReader:
     """A CSV log opened for reading (see the module docstring for the layouts)."""
 
     def __init__(self, path: Path, spec: LogSpec) -> None:
+        self._raw: BinaryIO | None = None      # the file while chunks() reads it
         self.path = path
         self.spec = spec
         self.report = LogReport(str(path), "csv")
@@ -272,6 +273,13 @@ class CsvReader:
             out += [c for c in plan.cols[f] if c]
         return list(dict.fromkeys(out))
 
+    def fraction(self) -> float | None:
+        """The share of the file read so far (bytes; ``None`` before :meth:`chunks`)."""
+        raw = self._raw
+        if raw is None or raw.closed:
+            return None if raw is None else 1.0
+        return min(1.0, float(raw.tell()) / max(1, self.limit))
+
     def chunks(self, size: int = 65536) -> Iterator[LogChunk]:
         """Yield chunks of at most ``size`` samples (see :class:`iacli.logs.LogReader`)."""
         import pandas as pd
@@ -285,6 +293,7 @@ class CsvReader:
         line0 = self.comments + 2  # file line of the first data row
         dtypes = {c: str for c in usecols if c.startswith("field.name")}
         with self.path.open("rb") as raw:
+            self._raw = raw
             src = io.BufferedReader(_Head(raw, self.limit))
             try:
                 with warnings.catch_warnings(record=True) as caught:

@@ -305,3 +305,14 @@ def test_earlier_report_files(full: tuple[Path, dict[str, Any]], hit_log: Path,
     assert (out / "event-2024-06-01.png").read_bytes() == b"a user's photo"
     assert (out / "event-007.png").exists()
     assert rep["report"]["decimate"] is None
+
+
+def test_docs_name_the_channels_and_fields() -> None:
+    """docs/detect.md's report.mcap table names every topic, schema and field written."""
+    from iacli.reports.detect_mcap import ENVELOPE_TOPIC, EVENTS_TOPIC, JOINT_STATES_TOPIC
+
+    text = (ROOT / "docs" / "detect.md").read_text(encoding="utf-8")
+    section = text.split("### report.mcap in Foxglove")[1].split("\n## ")[0]
+    for name in (ENVELOPE_TOPIC, EVENTS_TOPIC, JOINT_STATES_TOPIC, "iacli.JointEnvelopes",
+                 "foxglove.Log", "foxglove.JointStates", *FIELDS, "outside", "collision"):
+        assert f"`{name}`" in section, name

@@ -240,7 +240,7 @@ def test_failure_while_streaming_leaves_no_partial_report(logs: dict[str, Path],
     res = runner.invoke(app, ["detect", str(CONFIG), str(logs["hit"]), "--out", str(out)])
     assert res.exit_code == 3, (res.stdout, res.stderr)
     assert "simulated failure while streaming" in res.stderr
-    assert list(out.iterdir()) == []
+    assert not out.exists()          # this run made the directory: removed with the files
 
 
 def test_momentum_report_says_form_and_shares(tmp_path: Path) -> None:

@@ -108,6 +108,48 @@ def test_exit_code_rule(fleet: list[Path], tmp_path: Path) -> None:
     assert fleet_exit_code([]) == 0
 
 
+def test_missing_and_all_bad_logs_are_summarized(fleet: list[Path], tmp_path: Path) -> None:
+    out = tmp_path / "new" / "rep"                 # created for the summary
+    code, summary, err = _cli([tmp_path / "nope.csv", fleet[-1]], out)
+    assert code == 2 and [r["status"] for r in summary["logs"]] == ["bad_input"] * 2
+    assert "nope.csv" in summary["logs"][0]["error"] and (out / "summary.md").is_file()
+    assert all(r["report"] == "" for r in summary["logs"])
+    assert not any(p.is_dir() for p in out.iterdir())     # no empty report directories
+
+
+def test_summary_markdown_keeps_one_row_per_log() -> None:
+    from iacli.reports.fleet_summary import summary_dict, summary_markdown
+
+    row = {"log": "a|b.csv", "report": "", "status": "failed", "exit_code": 3,
+           "error": "internal error: boom\nsecond | line", "samples": None,
+           "collision": None, "events": None, "first_event_s": None, "peak_excess": None,
+           "unit": None, "elapsed_s": 0.0}
+    md = summary_markdown(summary_dict([row], 3, 1.0, None))
+    body = [ln for ln in md.splitlines() if ln.startswith("| `")]
+    assert len(body) == 1 and body[0].count(" | ") == 7 and "\\|" in body[0]
+
+
+def test_cached_detector_follows_the_urdf(tmp_path: Path) -> None:
+    """A worker's cached model is rebuilt when the URDF changes (not only the config)."""
+    import shutil
+
+    from iacli.fleet.detect import detector_for
+
+    import re
+
+    urdf = load_config(CONFIG).robot.urdf
+    shutil.copy(urdf, tmp_path / urdf.name)
+    config = tmp_path / "c.yaml"
+    config.write_text(re.sub(r"(?m)^(\s*urdf:\s*).*$", rf"\g<1>{tmp_path / urdf.name}",
+                             CONFIG.read_text(), count=1))
+    assert load_config(config).robot.urdf == tmp_path / urdf.name
+    a = detector_for(config)
+    assert detector_for(config) is a
+    text = (tmp_path / urdf.name).read_text()
+    (tmp_path / urdf.name).write_text(text.replace("<mass value=\"", "<mass value=\"1", 1))
+    assert detector_for(config) is not a
+
+
 def test_single_log_errors_unchanged(fleet: list[Path]) -> None:
     res = runner.invoke(app, ["detect", str(CONFIG), str(fleet[-1]), "--quiet"])
     assert res.exit_code == 2
@@ -153,12 +195,38 @@ def test_cluster_gives_the_local_results(fleet: list[Path], client: Any,
 
 
 @needs_dask
-def test_cli_scheduler_local(fleet: list[Path], tmp_path: Path,
-                             local_run: tuple[int, dict[str, Any], str, Path]) -> None:
-    code, summary, err = _cli(fleet[-2:], tmp_path / "rep", "--scheduler", "local:1")
-    assert code == 2 and summary["scheduler"] == "local:1"
+def test_cli_scheduler_local(fleet: list[Path], tmp_path: Path) -> None:
+    """A fresh process (Dask sets its loggers when first imported): the bad log's one
+    line, no Dask chatter on stderr; relative paths work."""
+    import subprocess
+
+    rel = [Path(os.path.relpath(p, tmp_path)) for p in fleet[-2:]]
+    res = subprocess.run([sys.executable, "-m", "iacli", "detect", str(CONFIG), *map(str, rel),
+                          "--out", "rep", "--quiet", "--scheduler", "local:1", "--jobs", "2"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 2, res.stderr
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert summary["scheduler"] == "local:1"
     assert [r["status"] for r in summary["logs"]] == ["ok", "bad_input"]
-    assert "INFO" not in err
+    err = res.stderr.strip().splitlines()
+    assert "--jobs is 1 per log" in err[0], err
+    assert all(ln.startswith("iacli: warning: ") for ln in err[:-1]), err   # cut.csv's
+    assert err[-1].startswith("iacli: error: ") and "garbage.csv" in err[-1]
+
+
+@needs_dask
+def test_task_keys_are_unique_per_run(client: Any) -> None:
+    """Two runs on one scheduler never share a task key (one would get the other's
+    result)."""
+    a = run_tasks(_task_key, ["x"], client=client)
+    b = run_tasks(_task_key, ["x"], client=client)
+    assert a[0].status == b[0].status == "ok" and a[0].value != b[0].value
+
+
+def _task_key(_: str) -> str:
+    from distributed import get_worker
+
+    return str(get_worker().get_current_task())
 
 
 def _die_once(marker: str) -> str:

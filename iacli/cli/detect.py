@@ -123,9 +123,8 @@ def _checked_outputs(config: Path, cfg: Any, logs: list[Path], out: Path | None
         refuse_overwrite("--out", out, inputs, ("summary.json",))
     if out is not None and out.exists() and not out.is_dir():
         raise UsageError(f"{out}: --out must be a directory")
-    for p in logs:
-        if not p.exists():
-            raise LogError(f"{p}: log not found")
+    if len(logs) == 1 and not logs[0].exists():   # several: each missing log is reported
+        raise LogError(f"{logs[0]}: log not found")
     subs = _report_dirs(logs, out)
     names = ("envelope.csv", "report.json", "report.md", "report.mcap",
              "foxglove-layout.json", *(f"{j}.png" for j in cfg.joints))
@@ -193,10 +192,13 @@ def detect(
         else:
             from iacli.fleet.cluster import dask_client
 
+            if jobs > 1:
+                typer.echo("iacli: warning: --jobs is 1 per log with --scheduler (each "
+                           "worker replays one log at a time)", err=True)
             with dask_client(scheduler) as client:
-                detector_for(config, method.value, jobs or 1)
+                detector_for(config, method.value, 1)
                 outcomes = detect_logs(config, logs, subs, method=method.value,
-                                       jobs=jobs or 1, report=options, client=client,
+                                       jobs=1, report=options, client=client,
                                        on_done=lambda o, k: prog.log_done(k))
             prog.close()
             for o in outcomes:
@@ -241,6 +243,8 @@ def _echo_outcome(outcome: Any, fmt: OutputFormat, n_logs: int) -> None:
             raise outcome.exception
         err = outcome.error if str(p) in outcome.error else f"{p}: {outcome.error}"
         label = "error: " if outcome.status == "bad_input" else ""
+        if outcome.status != "bad_input" and "internal error" in err:
+            err += " (a bug: please report it; -v shows the traceback)"
         typer.echo(one_line(f"iacli: {label}{err}"), err=True)
         return
     for w in outcome.value["warnings"]:
@@ -266,10 +270,11 @@ def _summarize(outcomes: list[Any], logs: list[Path], subs: list[Path | None],
     summary = summary_dict(rows, code, elapsed, scheduler)
     if fmt is OutputFormat.json:
         reports = [o.value for o in outcomes]
-        doc = reports[0] if len(logs) == 1 and reports[0] is not None else {
-            **summary, "reports": reports}
-        typer.echo(json.dumps(json_safe(doc), indent=2, allow_nan=False))
+        if len(logs) > 1 or reports[0] is not None:   # one log that failed: its line only
+            doc = reports[0] if len(logs) == 1 else {**summary, "reports": reports}
+            typer.echo(json.dumps(json_safe(doc), indent=2, allow_nan=False))
     if out is not None and len(logs) > 1:
+        out.mkdir(parents=True, exist_ok=True)     # every log may have been bad
         write_summary(out, summary)
     elif out is not None:
         for name in ("summary.json", "summary.md"):   # stale, from a run with several logs

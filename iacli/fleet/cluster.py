@@ -20,7 +20,7 @@ from iacli.errors import UsageError
 log = logging.getLogger(__name__)
 
 _LOCAL = re.compile(r"local(?::(\d+))?")
-CONNECT_TIMEOUT_S = 20
+CONNECT_TIMEOUT_S = 10
 """How long to wait for a remote scheduler before giving up."""
 
 
@@ -46,20 +46,22 @@ def dask_client(spec: str) -> Iterator[Any]:
     """A connected :class:`distributed.Client` for ``spec`` (module doc), closed (and the
     LocalCluster shut down) on exit."""
     n = local_workers(spec)
-    if not logging.getLogger("iacli").isEnabledFor(logging.DEBUG):
-        for name in ("distributed", "dask"):       # their INFO lines are not iacli's
-            logging.getLogger(name).setLevel(logging.WARNING)
     try:
         import dask
         from distributed import Client, LocalCluster
     except ImportError:
         raise UsageError(f"--scheduler {spec}: needs Dask (pip install 'iacli[dask]', "
                          "or dask[distributed])") from None
+    if not logging.getLogger("iacli").isEnabledFor(logging.DEBUG):
+        # (after the import, which sets its own levels) Dask's lines are not iacli's: a
+        # log's failure is its one line in the summary
+        for name in ("distributed", "dask"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
     if n is not None:
         # a worker that dies is replaced and its task rerun once; then the task fails
         with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
                 LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                             dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+                             dashboard_address=":0", silence_logs=logging.CRITICAL) as cluster, \
                 Client(cluster) as client:
             log.info("LocalCluster of %d worker processes", n)
             yield client

@@ -41,9 +41,9 @@ class DetectTask:
 
 
 @functools.lru_cache(maxsize=4)
-def _detector(config: str, digest: str, method: str, jobs: int) -> Any:
-    """The detector of a config, built once per process (``digest``: the config file's
-    SHA-256, so an edited file is rebuilt)."""
+def _detector(config: str, digests: tuple[str, str], method: str, jobs: int) -> Any:
+    """The detector of a config, built once per process (``digests``: SHA-256 of the
+    config file and of its URDF, so an edited file is rebuilt)."""
     from iacli.config import load_config
     from iacli.detection.detector import Detector
     from iacli.dynamics.model import build_model
@@ -52,11 +52,14 @@ def _detector(config: str, digest: str, method: str, jobs: int) -> Any:
 
 
 def detector_for(config: Path, method: str = "exact", jobs: int = 1) -> Any:
-    """The :class:`~iacli.detection.detector.Detector` of ``config`` (cached per process;
-    raises the config's and URDF's errors)."""
+    """The :class:`~iacli.detection.detector.Detector` of ``config`` (cached per process
+    while neither the config nor its URDF changes; raises their errors)."""
+    from iacli.config import load_config
     from iacli.io.hashing import sha256_path
 
-    return _detector(str(config.resolve()), sha256_path(config), method, jobs)
+    urdf = load_config(config).robot.urdf
+    return _detector(str(config.resolve()), (sha256_path(config), sha256_path(urdf)),
+                     method, jobs)
 
 
 def detect_one(task: DetectTask,
@@ -106,9 +109,14 @@ def detect_logs(config: Path, logs: Sequence[Path], outs: Sequence[Path | None] 
                 ) -> list[TaskOutcome[DetectTask]]:
     """Replay every log through the detector of ``config`` (``outs``: each log's report
     directory, or ``None``), here one after the other or, with ``client`` (a
-    ``distributed.Client``), one task per log on its cluster. One outcome per log, in
-    order; a log's bad input or failure is its outcome and does not stop the others."""
+    ``distributed.Client``), one task per log on its cluster (paths made absolute, one
+    job per log). One outcome per log, in order; a log's bad input or failure is its
+    outcome and does not stop the others."""
     outs = list(outs) if outs is not None else [None] * len(logs)
+    if client is not None:      # workers have their own working directories
+        config, logs = config.resolve(), [p.resolve() for p in logs]
+        outs = [None if o is None else o.resolve() for o in outs]
+        jobs = 1                # a worker runs one log at a time (and may not fork)
     tasks = [DetectTask(config, p, o, method, jobs, dict(report or {}))
              for p, o in zip(logs, outs, strict=True)]
     return run_tasks(detect_one, tasks, client=client, on_done=on_done)
@@ -119,9 +127,10 @@ def summary_row(outcome: TaskOutcome[DetectTask], report_dir: str) -> dict[str, 
     event (s, log time), peak excess (signal unit) and the task's time (s)."""
     d = outcome.value or {}
     events = d.get("events", [])
-    return {"log": str(outcome.item.log), "report": report_dir, "status": outcome.status,
-            "error": outcome.error, "exit_code": (EXIT_FOUND if d.get("collision") else
-                                                  outcome.exit_code),
+    error = None if outcome.error is None else " ".join(outcome.error.split())[:2000]
+    return {"log": str(outcome.item.log), "report": report_dir if d else "",
+            "status": outcome.status, "error": error,
+            "exit_code": EXIT_FOUND if d.get("collision") else outcome.exit_code,
             "samples": d.get("samples", {}).get("processed"),
             "collision": d.get("collision"), "events": len(events) if d else None,
             "first_event_s": events[0]["t_start"] if events else None,

@@ -5,15 +5,17 @@
 returns one :class:`TaskOutcome` per item, in the items' order. An item's bad input (an
 :class:`~iacli.errors.IacliError` or an ``OSError``) is its outcome (exit 2, the error's one
 line), not a failure of the run; any other exception is a failure (exit 3). On Dask a task
-that raised such an exception is retried ``retries`` times, and a worker that died running
-it is replaced and the task rescheduled by the scheduler (``distributed.scheduler.
-allowed-failures`` times); after that the item's outcome is the failure.
+that raised such an exception is retried ``retries`` times (default 0: iacli's errors are
+deterministic), and a worker that died running it is replaced and the task rescheduled by
+the scheduler (``distributed.scheduler.allowed-failures`` times); after that the item's
+outcome is the failure. Task keys are unique to the run (a scheduler may be shared).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
@@ -85,7 +87,7 @@ def _failure(item: T, exc: BaseException, dt: float = 0.0) -> TaskOutcome[T]:
 
 
 def run_tasks(fn: Callable[[T], R], items: Sequence[T], *, client: Any = None,
-              retries: int = 1, on_done: Callable[[TaskOutcome[T], int], None] | None = None,
+              retries: int = 0, on_done: Callable[[TaskOutcome[T], int], None] | None = None,
               key: Callable[[T], str] = str) -> list[TaskOutcome[T]]:
     """Run ``fn`` on every item (module doc); ``on_done(outcome, done)`` after each
     (``done``: items finished so far, in completion order); ``key(item)``: a name for the
@@ -110,8 +112,9 @@ def run_tasks(fn: Callable[[T], R], items: Sequence[T], *, client: Any = None,
         return [o for o in outcomes if o is not None]
     from distributed import as_completed
 
+    run = uuid.uuid4().hex[:12]          # keys unique to this run on a shared scheduler
     futures = {client.submit(isolated, fn, item, retries=retries, pure=False,
-                             key=f"iacli-{i}-{key(item)}"): i
+                             key=f"iacli-{run}-{i}-{key(item)}"): i
                for i, item in enumerate(items)}
     for done, fut in enumerate(as_completed(list(futures)), 1):
         i = futures[fut]

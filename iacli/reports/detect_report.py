@@ -9,6 +9,7 @@ written under a temporary name and renamed when complete (atomic).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import re
@@ -302,6 +303,7 @@ class DetectReport:
             raise ValueError(f"report level {level!r}: not one of {REPORT_LEVELS}")
         if decimate < 1:
             raise ValueError(f"decimate must be >= 1, got {decimate}")
+        self._made_dir = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
         self.out = out
         self.joints = joints
@@ -331,6 +333,9 @@ class DetectReport:
         for f in (self.csv, self.mcap):
             if f is not None:
                 f.f.abort()
+        if self._made_dir:
+            with contextlib.suppress(OSError):
+                self.out.rmdir()          # only if empty: this run made it
 
     def _written(self) -> int:
         if self.level == "summary":

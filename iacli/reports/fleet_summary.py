@@ -24,6 +24,11 @@ def summary_dict(rows: list[dict[str, Any]], exit_code: int, elapsed_s: float,
             "scheduler": scheduler, "elapsed_s": elapsed_s, "logs": rows}
 
 
+def _cell(text: str) -> str:
+    """Text for one table cell: one line, ``|`` escaped."""
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
 def _unit(u: str | None) -> str:
     return "A" if u == "current" else "N·m"
 
@@ -41,14 +46,14 @@ def summary_markdown(summary: dict[str, Any]) -> str:
     for r in summary["logs"]:
         if r["status"] != "ok":
             what = "bad input" if r["status"] == "bad_input" else "FAILED"
-            err = str(r["error"]).replace("|", "\\|")
-            lines.append(f"| `{shown_path(r['log'])}` | - | {what}: {err} | - | - | - | "
+            lines.append(f"| `{_cell(shown_path(r['log']))}` | - | {what}: "
+                         f"{_cell(r['error'])} | - | - | - | "
                          f"{r['elapsed_s']:.2f} | - |")
             continue
         first = "-" if r["first_event_s"] is None else f"{r['first_event_s']:.3f}"
         peak = "-" if r["peak_excess"] is None else f"{r['peak_excess']:.4g} {_unit(r['unit'])}"
         rep = f"[{r['report']}]({r['report']}/report.md)" if r["report"] else "-"
-        lines.append(f"| `{shown_path(r['log'])}` | {r['samples']} | "
+        lines.append(f"| `{_cell(shown_path(r['log']))}` | {r['samples']} | "
                      f"{'**yes**' if r['collision'] else 'no'} | {r['events']} | {first} | "
                      f"{peak} | {r['elapsed_s']:.2f} | {rep} |")
     return "\n".join(lines) + "\n"

@@ -110,7 +110,7 @@ def test_exit_code_rule(fleet: list[Path], tmp_path: Path) -> None:
 
 def test_missing_and_all_bad_logs_are_summarized(fleet: list[Path], tmp_path: Path) -> None:
     out = tmp_path / "new" / "rep"                 # created for the summary
-    code, summary, err = _cli([tmp_path / "nope.csv", fleet[-1]], out)
+    code, summary, _ = _cli([tmp_path / "nope.csv", fleet[-1]], out)
     assert code == 2 and [r["status"] for r in summary["logs"]] == ["bad_input"] * 2
     assert "nope.csv" in summary["logs"][0]["error"] and (out / "summary.md").is_file()
     assert all(r["report"] == "" for r in summary["logs"])
@@ -131,11 +131,10 @@ def test_summary_markdown_keeps_one_row_per_log() -> None:
 
 def test_cached_detector_follows_the_urdf(tmp_path: Path) -> None:
     """A worker's cached model is rebuilt when the URDF changes (not only the config)."""
+    import re
     import shutil
 
     from iacli.fleet.detect import detector_for
-
-    import re
 
     urdf = load_config(CONFIG).robot.urdf
     shutil.copy(urdf, tmp_path / urdf.name)
@@ -279,3 +278,72 @@ def test_progress_knows_the_share_read(tmp_path: Path, fmt: str) -> None:
     assert seen[-1][0] == size
     if fmt == "csv":                # a bag this short is read in one chunk
         assert 0 < fractions[0] < 1
+
+
+
+SCALE_CONFIG = ROOT / "configs" / "lwa4p_payload.yaml"
+QUINTIC = ROOT / "samples" / "lwa4p" / "paper_quintic.csv"
+
+
+@pytest.fixture(scope="module")
+def trajectories(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """The paper's quintic twice (two directories, one file name) and a garbage CSV."""
+    import shutil
+
+    tmp = tmp_path_factory.mktemp("trajs")
+    (tmp / "a").mkdir()
+    (tmp / "b").mkdir()
+    shutil.copy(QUINTIC, tmp / "a" / "q.csv")
+    shutil.copy(QUINTIC, tmp / "b" / "q.csv")
+    (tmp / "bad.csv").write_text("time,foo\n0,1\n")
+    return [tmp / "a" / "q.csv", tmp / "b" / "q.csv", tmp / "bad.csv"]
+
+
+def test_scale_several_trajectories(trajectories: list[Path], tmp_path: Path) -> None:
+    single = json.loads(runner.invoke(app, ["scale", str(SCALE_CONFIG), "-t", str(QUINTIC),
+                                            "--format", "json"]).stdout)
+    out = tmp_path / "rep"
+    glob_arg = str(trajectories[0].parent.parent / "*" / "q.csv")     # quoted glob: 2 files
+    res = runner.invoke(app, ["scale", str(SCALE_CONFIG), "-t", glob_arg, "-t",
+                              str(trajectories[2]), "--out", str(out), "--quiet"])
+    assert res.exit_code == 2, (res.stdout, res.stderr)
+    summary = json.loads((out / "summary.json").read_text())
+    rows = summary["trajectories"]
+    assert [r["status"] for r in rows] == ["ok", "ok", "bad_input"]
+    assert [r["report"] for r in rows] == ["q.csv", "q.csv.2", ""]
+    for r in rows[:2]:
+        assert r["c"] == single["c"] and r["feasible"] is True
+        rep = json.loads((out / r["report"] / "report.json").read_text())
+        assert rep["c"] == single["c"] and (out / r["report"] / "trajectory.csv").is_file()
+    err = [ln for ln in res.stderr.splitlines() if ln.startswith("iacli: error:")]
+    assert len(err) == 1 and "bad.csv" in err[0] and err[0].count("bad.csv") == 1
+    assert (out / "summary.md").read_text().count("\n| `") == 3
+    nomatch = runner.invoke(app, ["scale", str(SCALE_CONFIG), "-t", str(tmp_path / "*.csv")])
+    assert nomatch.exit_code == 2 and "matches no file" in nomatch.stderr
+
+
+def test_scale_exit_code_rule() -> None:
+    from iacli.fleet.scale import scale_exit_code
+
+    def outcome(status: str, feasible: bool | None = None) -> TaskOutcome[Any]:
+        return TaskOutcome(None, status, value=None if feasible is None else
+                           {"feasible": feasible})
+
+    assert scale_exit_code([outcome("ok", True), outcome("bad_input"),
+                            outcome("ok", False)]) == 1
+    assert scale_exit_code([outcome("ok", True), outcome("failed"),
+                            outcome("bad_input")]) == 3
+    assert scale_exit_code([outcome("ok", True), outcome("bad_input")]) == 2
+    assert scale_exit_code([outcome("ok", True)]) == 0
+
+
+@needs_dask
+def test_scale_on_the_cluster(trajectories: list[Path], client: Any, tmp_path: Path) -> None:
+    from iacli.fleet.scale import scale_trajectories
+
+    local = scale_trajectories(SCALE_CONFIG, trajectories[:1])
+    far = scale_trajectories(SCALE_CONFIG, trajectories, [tmp_path / "a", None, None],
+                             client=client)
+    assert [o.status for o in far] == ["ok", "ok", "bad_input"]
+    assert far[0].value["c"] == far[1].value["c"] == local[0].value["c"]
+    assert json.loads((tmp_path / "a" / "report.json").read_text())["c"] == far[0].value["c"]

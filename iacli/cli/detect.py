@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -17,98 +16,14 @@ from iacli.cli.options import (
     OutputFormat,
     ReportLevel,
     ReportOpt,
+    SchedulerOpt,
     VerboseOpt,
     set_verbosity,
 )
+from iacli.cli.progress import Progress, report_dirs
 
 app = typer.Typer()
 
-
-
-class _Progress:
-    """One status line on stderr (only on a terminal), at most twice a second: with several
-    logs, logs done of the total and an ETA; locally, the current log's sample count and,
-    where the reader knows its share of the input (CSV, rosbag2 with metadata.yaml), the
-    percentage and the log's ETA."""
-
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.total = total
-        self.enabled = enabled and sys.stderr.isatty()
-        self.done_logs = 0
-        self.t0 = time.monotonic()
-        self.name = ""
-        self.samples = 0
-        self.fraction: float | None = None
-        self.t_log = self.t0
-        self.shown = 0.0
-        self.width = 0
-
-    def start(self, name: str) -> None:
-        self.name, self.samples, self.fraction = name, 0, None
-        self.t_log = time.monotonic()
-        self._show()
-
-    def __call__(self, samples: int, fraction: float | None = None) -> None:
-        now = time.monotonic()
-        if now - self.shown >= 0.5:          # at most twice a second
-            self.samples, self.fraction = samples, fraction
-            self._show()
-
-    def log_done(self, done: int) -> None:
-        self.done_logs = done
-        self.name, self.samples = "", 0
-        self._show()
-
-    def _show(self) -> None:
-        if not self.enabled:
-            return
-        parts = []
-        if self.total > 1:
-            eta = ""
-            if self.done_logs:
-                left = (time.monotonic() - self.t0) / self.done_logs * (self.total
-                                                                         - self.done_logs)
-                eta = f", ETA {_mmss(left)}"
-            parts.append(f"[{self.done_logs}/{self.total} logs{eta}]")
-        if self.name:
-            parts.append(f"{self.name}: {self.samples} samples" if self.samples else self.name)
-        if self.name and self.fraction:
-            left = (time.monotonic() - self.t_log) * (1 - self.fraction) / self.fraction
-            parts.append(f"({100 * self.fraction:.0f} %, ETA {_mmss(left)})")
-        text = " ".join(parts)
-        self.shown = time.monotonic()
-        sys.stderr.write("\r" + text.ljust(self.width))
-        sys.stderr.flush()
-        self.width = len(text)
-
-    def close(self) -> None:
-        if self.enabled and self.width:
-            sys.stderr.write("\r" + " " * self.width + "\r")
-            sys.stderr.flush()
-
-
-def _mmss(seconds: float) -> str:
-    s = int(seconds)
-    return f"{s // 60}:{s % 60:02d}" if s < 3600 else f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
-
-
-def _report_dirs(logs: list[Path], out: Path | None) -> list[Path | None]:
-    """The report directory of each log: ``out`` itself for one log, else ``out/<log
-    name>`` (``.2``, ``.3``, ... for repeated names); ``None`` without ``out``."""
-    if out is None:
-        return [None for _ in logs]
-    if len(logs) == 1:
-        return [out]
-    used: set[str] = set()
-    subs: list[Path | None] = []
-    for p in logs:
-        name, k = p.name, 1
-        while name in used:
-            k += 1
-            name = f"{p.name}.{k}"
-        used.add(name)
-        subs.append(out / name)
-    return subs
 
 
 def _checked_outputs(config: Path, cfg: Any, logs: list[Path], out: Path | None
@@ -125,7 +40,7 @@ def _checked_outputs(config: Path, cfg: Any, logs: list[Path], out: Path | None
         raise UsageError(f"{out}: --out must be a directory")
     if len(logs) == 1 and not logs[0].exists():   # several: each missing log is reported
         raise LogError(f"{logs[0]}: log not found")
-    subs = _report_dirs(logs, out)
+    subs = report_dirs(logs, out)
     names = ("envelope.csv", "report.json", "report.md", "report.mcap",
              "foxglove-layout.json", *(f"{j}.png" for j in cfg.joints))
     for sub in subs:
@@ -157,11 +72,7 @@ def detect(
         "--jobs", "-j", min=0, help="Parallel workers for long logs (per-sample form: "
         "processes, one BLAS thread each; momentum form: threads computing the next "
         "block's rows); same results; 0: one per available CPU.")] = 0,
-    scheduler: Annotated[str | None, typer.Option(
-        "--scheduler", metavar="ADDRESS", help="Run one task per log on Dask: a scheduler "
-        "address (tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); "
-        "workers write the reports, so paths must be the same on every worker. Needs "
-        "iacli[dask].")] = None,
+    scheduler: SchedulerOpt = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q",
                                         help="No progress line on stderr.")] = False,
     verbose: VerboseOpt = False,
@@ -183,7 +94,7 @@ def detect(
     cfg = load_config(config)
     subs = _checked_outputs(config, cfg, logs, out)
     options = {"level": report_level.value, "decimate": decimate}
-    prog = _Progress(len(logs), not quiet)
+    prog = Progress(len(logs), not quiet)
     t0 = time.monotonic()
     try:
         if scheduler is None:
@@ -211,7 +122,7 @@ def detect(
 
 
 def _run_local(config: Path, logs: list[Path], subs: list[Path | None], method: str, jobs: int,
-               options: dict[str, Any], prog: _Progress, fmt: OutputFormat) -> list[Any]:
+               options: dict[str, Any], prog: Progress, fmt: OutputFormat) -> list[Any]:
     """The logs one after the other in this process, each reported as it finishes."""
     from iacli.fleet.detect import DetectTask, detect_one
     from iacli.fleet.runner import run_tasks

@@ -62,6 +62,13 @@ DecimateOpt = Annotated[int, typer.Option(
     "outside the event windows (the windows stay at full rate).")]
 
 
+SchedulerOpt = Annotated[str | None, typer.Option(
+    "--scheduler", metavar="ADDRESS", help="Run one task per input on Dask: a scheduler "
+    "address (tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); "
+    "workers read the inputs and write the reports, so paths must be the same on every "
+    "worker. Needs iacli[dask].")]
+
+
 class NoiseMode(str, Enum):
     """``calibrate --noise`` (checked by :func:`iacli.calibration.calibrate.validate_options`)."""
 

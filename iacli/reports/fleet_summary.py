@@ -1,8 +1,11 @@
-"""summary.json and summary.md of a run over several logs (``iacli detect LOG...``).
+"""summary.json and summary.md of a run over several logs (``iacli detect LOG...``) or
+trajectories (``iacli scale -t A -t B``).
 
-Rows are :func:`iacli.fleet.detect.summary_row` dicts: log, report directory, status
-(``ok``, ``bad_input``, ``failed``), error, exit code, samples, collision, events, first
-event (s), peak excess (signal unit), the task's time (s).
+Rows are :func:`iacli.fleet.detect.summary_row` dicts (log, report directory, status
+``ok`` / ``bad_input`` / ``failed``, error, exit code, samples, collision, events, first
+event (s), peak excess (signal unit), the task's time (s)) or
+:func:`iacli.fleet.scale.scale_summary_row` dicts (trajectory, ..., feasible, ``c``,
+durations before / after (s)).
 """
 
 from __future__ import annotations
@@ -64,3 +67,46 @@ def write_summary(out: Path, summary: dict[str, Any]) -> None:
     write_json(out / "summary.json", summary)
     with atomic_open(out / "summary.md") as fh:
         fh.write(summary_markdown(summary))
+
+
+def scale_summary_dict(rows: list[dict[str, Any]], exit_code: int, elapsed_s: float,
+                       scheduler: str | None) -> dict[str, Any]:
+    """The content of summary.json of ``scale`` over several trajectories."""
+    count = {s: sum(r["status"] == s for r in rows) for s in ("ok", "bad_input", "failed")}
+    return {"command": "scale", "exit_code": exit_code, "trajectories_total": len(rows),
+            "counts": count, "infeasible": sum(r["feasible"] is False for r in rows),
+            "scheduler": scheduler, "elapsed_s": elapsed_s, "trajectories": rows}
+
+
+def scale_summary_markdown(summary: dict[str, Any]) -> str:
+    """summary.md of ``scale``: one table row per trajectory."""
+    c = summary["counts"]
+    lines = ["# iacli scale: summary", "",
+             f"{summary['trajectories_total']} trajectories: {summary['infeasible']} "
+             f"infeasible, {c['bad_input']} bad input, {c['failed']} failed; exit code "
+             f"{summary['exit_code']}; {summary['elapsed_s']:.1f} s"
+             + (f" on `{summary['scheduler']}`" if summary["scheduler"] else "") + ".", "",
+             "| trajectory | feasible | c | duration before [s] | duration after [s] "
+             "| time [s] | report |", "|---|---|---|---|---|---|---|"]
+    for r in summary["trajectories"]:
+        name = f"`{_cell(shown_path(r['trajectory']))}`"
+        if r["status"] != "ok":
+            what = "bad input" if r["status"] == "bad_input" else "FAILED"
+            lines.append(f"| {name} | {what}: {_cell(r['error'])} | - | - | - | "
+                         f"{r['elapsed_s']:.2f} | - |")
+        elif not r["feasible"]:
+            lines.append(f"| {name} | **no**: {_cell(r['message'])} | - | - | - | "
+                         f"{r['elapsed_s']:.2f} | - |")
+        else:
+            rep = f"[{r['report']}]({r['report']}/report.md)" if r["report"] else "-"
+            lines.append(f"| {name} | yes | {r['c']:.4f} | {r['duration_before_s']:.3f} | "
+                         f"{r['duration_after_s']:.3f} | {r['elapsed_s']:.2f} | {rep} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_scale_summary(out: Path, summary: dict[str, Any]) -> None:
+    """summary.json and summary.md of ``scale`` in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "summary.json", summary)
+    with atomic_open(out / "summary.md") as fh:
+        fh.write(scale_summary_markdown(summary))

@@ -186,3 +186,21 @@ def write_scale_markdown(out: Path, model: RobotModel, traj: Trajectory, scaled:
         lines.append(f"- {name}: `{info['path']}` `{info['sha256']}`")
     with atomic_open(out / "report.md") as fh:
         fh.write("\n".join(lines) + "\n")
+
+
+def write_scale_files(out: Path, run: ScaleRun, rep: dict[str, Any]) -> None:
+    """``out``/report.json (``rep``: :func:`scale_document`), trajectory.csv (the scaled
+    motion, full precision), report.md and torques.png; ``out`` is created if missing."""
+    import json
+
+    from iacli.io.atomic import atomic_open
+    from iacli.trajectory import trajectory_frame
+
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_open(out / "report.json") as fh:
+        json.dump(rep, fh, indent=2)
+        fh.write("\n")
+    frame = trajectory_frame(run.scaled)
+    with atomic_open(out / "trajectory.csv") as fh:
+        frame.to_csv(fh, index=False, float_format="%.17g")  # type: ignore[attr-defined]
+    write_scale_markdown(out, run.model, run.input.trajectory, run.scaled, run.uniform, rep)

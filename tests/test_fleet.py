@@ -347,3 +347,11 @@ def test_scale_on_the_cluster(trajectories: list[Path], client: Any, tmp_path: P
     assert [o.status for o in far] == ["ok", "ok", "bad_input"]
     assert far[0].value["c"] == far[1].value["c"] == local[0].value["c"]
     assert json.loads((tmp_path / "a" / "report.json").read_text())["c"] == far[0].value["c"]
+
+
+@needs_dask
+def test_local_workers_keep_glibcs_adaptive_malloc(client: Any) -> None:
+    """No MALLOC_TRIM_THRESHOLD_ in the workers (Dask's default made a log 35 % slower)."""
+    env = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+                              os.environ.get("OMP_NUM_THREADS")))
+    assert set(env.values()) == {(None, "1")}

@@ -21,6 +21,8 @@ log = logging.getLogger(__name__)
 
 _LOCAL = re.compile(r"local(?::(\d+))?")
 CONNECT_TIMEOUT_S = 10
+WORKER_ENV = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
+"""Environment of a LocalCluster's worker processes: one BLAS / OpenMP thread each."""
 """How long to wait for a remote scheduler before giving up."""
 
 
@@ -58,8 +60,12 @@ def dask_client(spec: str) -> Iterator[Any]:
         for name in ("distributed", "dask"):
             logging.getLogger(name).setLevel(logging.CRITICAL)
     if n is not None:
-        # a worker that dies is replaced and its task rerun once; then the task fails
-        with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+        # a worker that dies is replaced and its task rerun once; then the task fails.
+        # No MALLOC_TRIM_THRESHOLD_ (Dask's default sets it to 64 KiB, which turns off
+        # glibc's adaptive mmap threshold: every large numpy temporary is mapped and
+        # unmapped again, and a log took 35 % longer in a worker than in this process)
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                              "distributed.nanny.pre-spawn-environ": WORKER_ENV}), \
                 LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                              dashboard_address=":0", silence_logs=logging.CRITICAL) as cluster, \
                 Client(cluster) as client:

@@ -355,3 +355,29 @@ def test_local_workers_keep_glibcs_adaptive_malloc(client: Any) -> None:
     env = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
                               os.environ.get("OMP_NUM_THREADS")))
     assert set(env.values()) == {(None, "1")}
+
+
+
+def test_scale_infeasible_among_several(trajectories: list[Path], tmp_path: Path) -> None:
+    """An infeasible trajectory is a finding (exit 1, its message on stdout, no report and
+    an earlier run's report of it removed), not an error; the others are scaled."""
+    import re
+
+    text = SCALE_CONFIG.read_text()
+    urdf = load_config(SCALE_CONFIG).robot.urdf
+    text = re.sub(r"(?m)^(\s*urdf:\s*).*$", rf"\g<1>{urdf}", text, count=1)
+    tiny = tmp_path / "tiny.yaml"
+    tiny.write_text(re.sub(r"current: \{all: \[-8, 8\]", "current: {all: [-0.01, 0.01]",
+                           text, count=1))
+    out = tmp_path / "rep"
+    args = ["-t", str(trajectories[0]), "-t", str(trajectories[1]), "--out", str(out),
+            "--quiet"]
+    assert runner.invoke(app, ["scale", str(SCALE_CONFIG), *args]).exit_code == 0
+    assert (out / "q.csv" / "report.json").is_file()
+    res = runner.invoke(app, ["scale", str(tiny), *args])
+    assert res.exit_code == 1, (res.stdout, res.stderr)
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["feasible"] for r in summary["trajectories"]] == [False, False]
+    assert summary["infeasible"] == 2 and summary["exit_code"] == 1
+    assert "iacli: error" not in res.stderr and res.stdout.count("infeasible") == 2
+    assert not (out / "q.csv").exists()       # the feasible run's report is gone

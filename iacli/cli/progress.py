@@ -69,6 +69,7 @@ class Progress:
         if self.enabled and self.width:
             sys.stderr.write("\r" + " " * self.width + "\r")
             sys.stderr.flush()
+            self.width = 0
 
 
 def mmss(seconds: float) -> str:
@@ -76,14 +77,16 @@ def mmss(seconds: float) -> str:
     return f"{s // 60}:{s % 60:02d}" if s < 3600 else f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
-def report_dirs(logs: list[Path], out: Path | None) -> list[Path | None]:
+def report_dirs(logs: list[Path], out: Path | None,
+                reserved: tuple[str, ...] = ("summary.json", "summary.md")
+                ) -> list[Path | None]:
     """The report directory of each log: ``out`` itself for one log, else ``out/<log
     name>`` (``.2``, ``.3``, ... for repeated names); ``None`` without ``out``."""
     if out is None:
         return [None for _ in logs]
     if len(logs) == 1:
         return [out]
-    used: set[str] = set()
+    used: set[str] = set(reserved)
     subs: list[Path | None] = []
     for p in logs:
         name, k = p.name, 1

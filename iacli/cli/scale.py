@@ -58,7 +58,10 @@ def scale(
     """
     set_verbosity(verbose)
     trajs = _expand(trajectory or [])
-    if len(trajs) <= 1 and scheduler is None:
+    if len(trajs) <= 1:                # one motion: here, its report directly in --out
+        if scheduler is not None:
+            typer.echo("iacli: warning: one trajectory: scaled here (--scheduler is for "
+                       "several)", err=True)
         _scale_one(config, trajs[0] if trajs else None, method, fmt, out)
         return
     code = _scale_many(config, trajs, method, fmt, out, scheduler, Progress(
@@ -113,6 +116,8 @@ def _scale_one(config: Path, trajectory: Path | None, method: ScaleMethod, fmt: 
     typer.echo(json.dumps(rep, indent=2) if fmt is OutputFormat.json else scale_table(rep))
     if out is not None:
         write_scale_files(out, run, rep)
+        for name in ("summary.json", "summary.md"):    # stale, from a run with several
+            (out / name).unlink(missing_ok=True)
 
 
 def _scale_many(config: Path, trajs: list[Path], method: ScaleMethod, fmt: OutputFormat,
@@ -121,8 +126,8 @@ def _scale_many(config: Path, trajs: list[Path], method: ScaleMethod, fmt: Outpu
     summary.json / summary.md with ``out``; returns the exit code."""
     import json
 
-    from iacli.cli.exits import one_line
     from iacli.config import load_config
+    from iacli.dynamics.model import build_model
     from iacli.errors import UsageError
     from iacli.fleet.scale import scale_exit_code, scale_summary_row, scale_trajectories
     from iacli.io.guard import refuse_overwrite
@@ -130,41 +135,43 @@ def _scale_many(config: Path, trajs: list[Path], method: ScaleMethod, fmt: Outpu
     from iacli.reports.fleet_summary import scale_summary_dict, write_scale_summary
 
     cfg = load_config(config)
+    cfg.require_limits("scale")       # the config's own errors once, up front
+    build_model(cfg)
     inputs = (config, cfg.robot.urdf, *trajs)
     if out is not None:
         refuse_overwrite("--out", out, inputs, ("summary.json", "summary.md"))
         if out.exists() and not out.is_dir():
             raise UsageError(f"{out}: --out must be a directory")
-    subs = report_dirs(trajs, out) if len(trajs) > 1 or out is None else [out]
+    subs = report_dirs(trajs, out, reserved=("summary.json", "summary.md"))
     for sub in subs:
         if sub is not None:
             refuse_overwrite("--out", sub, inputs, _NAMES)
+    dirs = ["" if sub is None or out is None else str(sub.relative_to(out)) for sub in subs]
+    rows: list[dict[str, Any]] = [{} for _ in trajs]
+
+    def done(o: Any, k: int) -> None:      # each result as it comes (any order on Dask)
+        prog.log_done(k)
+        rows[o.index] = scale_summary_row(o, dirs[o.index], shown=str(trajs[o.index]))
+        prog.close()
+        _echo(rows[o.index], fmt)
+
     t0 = time.monotonic()
     try:
         if scheduler is None:
             outcomes = scale_trajectories(config, trajs, subs, method=method.value,
-                                          on_done=lambda o, k: prog.log_done(k))
+                                          on_done=done)
         else:
             from iacli.fleet.cluster import dask_client
 
             with dask_client(scheduler) as client:
                 outcomes = scale_trajectories(config, trajs, subs, method=method.value,
-                                              client=client,
-                                              on_done=lambda o, k: prog.log_done(k))
+                                              client=client, on_done=done)
     finally:
         prog.close()
     code = scale_exit_code(outcomes)
-    dirs = [str(s.relative_to(out)) if s is not None and out is not None and s != out else
-            "" if s is None else "." for s in subs]
-    rows = [scale_summary_row(o, d) for o, d in zip(outcomes, dirs, strict=True)]
-    for o, r in zip(outcomes, rows, strict=True):
-        if o.status != "ok":
-            label = "error: " if o.status == "bad_input" else ""
-            err = r["error"] if r["trajectory"] in r["error"] else \
-                f"{r['trajectory']}: {r['error']}"
-            typer.echo(one_line(f"iacli: {label}{err}"), err=True)
-        elif fmt is OutputFormat.table:
-            typer.echo(_line(r))
+    for r, sub in zip(rows, subs, strict=True):
+        if sub is not None and not r["feasible"]:
+            _remove_report(sub)            # an earlier run's report of this file
     summary = scale_summary_dict(rows, code, time.monotonic() - t0, scheduler)
     if fmt is OutputFormat.json:
         typer.echo(json.dumps(json_safe({**summary, "reports": [o.value for o in outcomes]}),
@@ -174,9 +181,33 @@ def _scale_many(config: Path, trajs: list[Path], method: ScaleMethod, fmt: Outpu
     return code
 
 
-def _line(r: dict[str, Any]) -> str:
-    """One scaled trajectory's result line."""
-    if not r["feasible"]:
-        return f"{r['trajectory']}: infeasible: {r['message']}"
-    return (f"{r['trajectory']}: c = {r['c']:.4f}, duration {r['duration_before_s']:.3f} s "
-            f"-> {r['duration_after_s']:.3f} s")
+def _echo(r: dict[str, Any], fmt: OutputFormat) -> None:
+    """One trajectory's result: its line on stdout (``--format table``), or its one error
+    line on stderr."""
+    from iacli.cli.exits import one_line
+
+    path = r["trajectory"]
+    if r["status"] != "ok":
+        label = "error: " if r["status"] == "bad_input" else ""
+        err = r["error"] if path in r["error"] else f"{path}: {r['error']}"
+        if r["status"] == "failed":
+            err += " (a bug: please report it; -v shows the traceback)"
+        typer.echo(one_line(f"iacli: {label}{err}"), err=True)
+    elif fmt is OutputFormat.table:
+        if not r["feasible"]:
+            typer.echo(f"{path}: {r['message']}")
+        else:
+            how = "TOPP retiming" if r["method"] == "topp" else "uniform"
+            typer.echo(f"{path}: c = {r['c']:.4f} (robust uniform factor), duration "
+                       f"{r['duration_before_s']:.3f} s -> {r['duration_after_s']:.3f} s "
+                       f"({how})")
+
+
+def _remove_report(sub: Path) -> None:
+    """The report files an earlier run left in ``sub`` (this run wrote none there)."""
+    import contextlib
+
+    for name in _NAMES:
+        (sub / name).unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        sub.rmdir()

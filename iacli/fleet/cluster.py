@@ -21,9 +21,9 @@ log = logging.getLogger(__name__)
 
 _LOCAL = re.compile(r"local(?::(\d+))?")
 CONNECT_TIMEOUT_S = 10
+"""How long to wait for a remote scheduler before giving up."""
 WORKER_ENV = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
 """Environment of a LocalCluster's worker processes: one BLAS / OpenMP thread each."""
-"""How long to wait for a remote scheduler before giving up."""
 
 
 def local_workers(spec: str) -> int | None:

@@ -44,6 +44,8 @@ class TaskOutcome(Generic[T]):
     exit_code: int = 0
     elapsed_s: float = 0.0
     exception: BaseException | None = None
+    index: int = -1
+    """The item's position in the items given to :func:`run_tasks`."""
 
 
 def isolated(fn: Callable[[T], R], item: T) -> tuple[str, Any, int, float]:
@@ -106,6 +108,7 @@ def run_tasks(fn: Callable[[T], R], items: Sequence[T], *, client: Any = None,
             except Exception as exc:
                 log.info("%s failed", key(item), exc_info=True)
                 out = _failure(item, exc, time.perf_counter() - t0)
+            out.index = i
             outcomes[i] = out
             if on_done is not None:
                 on_done(out, i + 1)
@@ -124,6 +127,7 @@ def run_tasks(fn: Callable[[T], R], items: Sequence[T], *, client: Any = None,
             log.info("%s failed on the cluster", key(items[i]), exc_info=True)
             out = _failure(items[i], exc)
             out.exception = None          # a remote traceback: the message says it
+        out.index = i
         outcomes[i] = out
         if on_done is not None:
             on_done(out, done)

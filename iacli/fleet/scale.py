@@ -72,7 +72,8 @@ def scale_trajectories(config: Path, trajectories: Sequence[Path],
 
 def scale_exit_code(outcomes: Sequence[TaskOutcome[ScaleTask]]) -> int:
     """The run's exit code (module doc)."""
-    if any(o.value is not None and not o.value["feasible"] for o in outcomes):
+    if any((o.value is not None and not o.value["feasible"]) or o.exit_code == EXIT_FOUND
+           for o in outcomes):
         return EXIT_FOUND
     if any(o.status == FAILED for o in outcomes):
         return EXIT_INTERNAL
@@ -81,13 +82,16 @@ def scale_exit_code(outcomes: Sequence[TaskOutcome[ScaleTask]]) -> int:
     return EXIT_OK
 
 
-def scale_summary_row(outcome: TaskOutcome[ScaleTask], report_dir: str) -> dict[str, Any]:
-    """One trajectory's line of summary.json: status, error, feasible, the robust factor
-    ``c``, the durations before and after (s), the task's time (s)."""
+def scale_summary_row(outcome: TaskOutcome[ScaleTask], report_dir: str,
+                      shown: str | None = None) -> dict[str, Any]:
+    """One trajectory's line of summary.json: status, error, feasible, method, the robust
+    uniform factor ``c``, the durations before and after (s), the task's time (s);
+    ``shown``: the trajectory's path as the user gave it (default: the task's)."""
     d = outcome.value or {}
     error = None if outcome.error is None else " ".join(outcome.error.split())[:2000]
     feasible = d.get("feasible")
-    return {"trajectory": str(outcome.item.trajectory),
+    return {"trajectory": shown or str(outcome.item.trajectory),
+            "method": outcome.item.method,
             "report": report_dir if feasible else "", "status": outcome.status,
             "error": error,
             "exit_code": EXIT_FOUND if feasible is False else outcome.exit_code,

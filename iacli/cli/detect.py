@@ -112,8 +112,8 @@ def detect(
                                        jobs=1, report=options, client=client,
                                        on_done=lambda o, k: prog.log_done(k))
             prog.close()
-            for o in outcomes:
-                _echo_outcome(o, fmt, len(logs))
+            for o, p in zip(outcomes, logs, strict=True):
+                _echo_outcome(o, fmt, len(logs), p)
     finally:
         prog.close()
     code = _summarize(outcomes, logs, subs, out, fmt, scheduler, time.monotonic() - t0)
@@ -141,14 +141,15 @@ def _run_local(config: Path, logs: list[Path], subs: list[Path | None], method: 
     return run_tasks(one, tasks, on_done=done)
 
 
-def _echo_outcome(outcome: Any, fmt: OutputFormat, n_logs: int) -> None:
+def _echo_outcome(outcome: Any, fmt: OutputFormat, n_logs: int,
+                  shown: Path | None = None) -> None:
     """A log's warnings, its table (``--format table``) or, for a log that could not be
     replayed, its one error line; a single local log's error is raised as it always was
     (the CLI's one error handler prints it)."""
     from iacli.cli.exits import one_line
     from iacli.reports.detect_report import events_table
 
-    p = outcome.item.log
+    p = shown or outcome.item.log        # as the user gave it (a worker's is absolute)
     if outcome.status != "ok":
         if n_logs == 1 and outcome.exception is not None:
             raise outcome.exception
@@ -177,7 +178,7 @@ def _summarize(outcomes: list[Any], logs: list[Path], subs: list[Path | None],
     code = fleet_exit_code(outcomes)
     dirs = [str(s.relative_to(out)) if s is not None and out is not None else ""
             for s in subs]
-    rows = [summary_row(o, d) for o, d in zip(outcomes, dirs, strict=True)]
+    rows = [summary_row(o, d, str(p)) for o, d, p in zip(outcomes, dirs, logs, strict=True)]
     summary = summary_dict(rows, code, elapsed, scheduler)
     if fmt is OutputFormat.json:
         reports = [o.value for o in outcomes]

@@ -122,13 +122,15 @@ def detect_logs(config: Path, logs: Sequence[Path], outs: Sequence[Path | None] 
     return run_tasks(detect_one, tasks, client=client, on_done=on_done)
 
 
-def summary_row(outcome: TaskOutcome[DetectTask], report_dir: str) -> dict[str, Any]:
+def summary_row(outcome: TaskOutcome[DetectTask], report_dir: str,
+                shown: str | None = None) -> dict[str, Any]:
     """One log's line of summary.json: status, error, samples, collision, events, first
-    event (s, log time), peak excess (signal unit) and the task's time (s)."""
+    event (s, log time), peak excess (signal unit) and the task's time (s); ``shown``: the
+    log's path as the user gave it (default: the task's)."""
     d = outcome.value or {}
     events = d.get("events", [])
     error = None if outcome.error is None else " ".join(outcome.error.split())[:2000]
-    return {"log": str(outcome.item.log), "report": report_dir if d else "",
+    return {"log": shown or str(outcome.item.log), "report": report_dir if d else "",
             "status": outcome.status, "error": error,
             "exit_code": EXIT_FOUND if d.get("collision") else outcome.exit_code,
             "samples": d.get("samples", {}).get("processed"),

@@ -25,17 +25,17 @@ from iacli.cli.progress import Progress, report_dirs
 app = typer.Typer()
 
 
-
 def _checked_outputs(config: Path, cfg: Any, logs: list[Path], out: Path | None
                      ) -> list[Path | None]:
-    """The report directory of each log (:func:`_report_dirs`), once the logs exist and
-    no report file would replace an input (before anything is written)."""
+    """The report directory of each log (:func:`iacli.cli.progress.report_dirs`), once a
+    single log exists and no report file would replace an input (before anything is
+    written)."""
     from iacli.errors import LogError, UsageError
     from iacli.io.guard import refuse_overwrite
 
     inputs = (config, cfg.robot.urdf, *logs)
     if out is not None:
-        refuse_overwrite("--out", out, inputs, ("summary.json",))
+        refuse_overwrite("--out", out, inputs, ("summary.json", "summary.md"))
     if out is not None and out.exists() and not out.is_dir():
         raise UsageError(f"{out}: --out must be a directory")
     if len(logs) == 1 and not logs[0].exists():   # several: each missing log is reported

@@ -316,3 +316,17 @@ def test_docs_name_the_channels_and_fields() -> None:
     for name in (ENVELOPE_TOPIC, EVENTS_TOPIC, JOINT_STATES_TOPIC, "iacli.JointEnvelopes",
                  "foxglove.Log", "foxglove.JointStates", *FIELDS, "outside", "collision"):
         assert f"`{name}`" in section, name
+
+
+
+def test_event_pages_option(hit_log: Path, tmp_path: Path) -> None:
+    """--event-pages 1: one page (the larger window's event), report.md names the other;
+    0: none."""
+    rep = _run(hit_log, tmp_path / "one", "--event-pages", "1", "--report", "summary")
+    assert len(rep["report"]["event_pages"]) == 1
+    md = (tmp_path / "one" / "report.md").read_text()
+    missing = ({"1", "2"} - set(rep["report"]["event_pages"])).pop()
+    assert f"events without one: {missing}." in md
+    rep = _run(hit_log, tmp_path / "none", "--event-pages", "0", "--report", "summary")
+    assert rep["report"]["event_pages"] == {}
+    assert not list((tmp_path / "none").glob("event-*.png"))

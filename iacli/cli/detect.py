@@ -12,6 +12,7 @@ from iacli.cli.exits import handle_errors
 from iacli.cli.options import (
     ConfigArg,
     DecimateOpt,
+    EventPagesOpt,
     MethodChoice,
     OutputFormat,
     ReportLevel,
@@ -63,6 +64,7 @@ def detect(
         "summary.json when several logs are given).")] = None,
     report_level: ReportOpt = ReportLevel.full,
     decimate: DecimateOpt = 1,
+    event_pages: EventPagesOpt = 16,
     fmt: Annotated[OutputFormat, typer.Option("--format", help="stdout format.")
                    ] = OutputFormat.table,
     method: Annotated[MethodChoice, typer.Option(
@@ -93,7 +95,7 @@ def detect(
 
     cfg = load_config(config)
     subs = _checked_outputs(config, cfg, logs, out)
-    options = {"level": report_level.value, "decimate": decimate}
+    options = {"level": report_level.value, "decimate": decimate, "event_pages": event_pages}
     prog = Progress(len(logs), not quiet)
     t0 = time.monotonic()
     try:

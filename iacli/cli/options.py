@@ -60,6 +60,10 @@ ReportOpt = Annotated[ReportLevel, typer.Option(
 DecimateOpt = Annotated[int, typer.Option(
     "--decimate", min=1, metavar="N", help="With --report full: keep every N-th sample "
     "outside the event windows (the windows stay at full rate).")]
+EventPagesOpt = Annotated[int, typer.Option(
+    "--event-pages", min=0, metavar="N", help="With --out: a zoomed page (event-NNN.png) "
+    "for at most N events, those of the event windows with the largest excess relative to "
+    "the width (each kept window holds up to 5000 samples in memory).")]
 
 
 SchedulerOpt = Annotated[str | None, typer.Option(

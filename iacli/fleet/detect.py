@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from iacli.errors import EXIT_BAD_INPUT, EXIT_FOUND, EXIT_INTERNAL, EXIT_OK
-from iacli.fleet.runner import BAD_INPUT, FAILED, TaskOutcome, run_tasks
+from iacli.errors import EXIT_FOUND
+from iacli.fleet.runner import TaskOutcome, run_exit_code, run_tasks
 
 
 @dataclass(frozen=True)
@@ -54,12 +54,19 @@ def _detector(config: str, digests: tuple[str, str], method: str, jobs: int) -> 
 def detector_for(config: Path, method: str = "exact", jobs: int = 1) -> Any:
     """The :class:`~iacli.detection.detector.Detector` of ``config`` (cached per process
     while neither the config nor its URDF changes; raises their errors)."""
-    from iacli.config import load_config
     from iacli.io.hashing import sha256_path
 
-    urdf = load_config(config).robot.urdf
-    return _detector(str(config.resolve()), (sha256_path(config), sha256_path(urdf)),
-                     method, jobs)
+    path, digest = str(config.resolve()), sha256_path(config)
+    urdf = _urdf_of(path, digest)
+    return _detector(path, (digest, sha256_path(urdf)), method, jobs)
+
+
+@functools.lru_cache(maxsize=16)
+def _urdf_of(config: str, digest: str) -> Path:
+    """The URDF a config names (parsed once per config content and process)."""
+    from iacli.config import load_config
+
+    return load_config(Path(config)).robot.urdf
 
 
 def detect_one(task: DetectTask,
@@ -93,13 +100,7 @@ def detect_one(task: DetectTask,
 
 def fleet_exit_code(outcomes: Sequence[TaskOutcome[DetectTask]]) -> int:
     """The run's exit code (module doc)."""
-    if any(o.value is not None and o.value["collision"] for o in outcomes):
-        return EXIT_FOUND
-    if any(o.status == FAILED for o in outcomes):
-        return EXIT_INTERNAL
-    if any(o.status == BAD_INPUT for o in outcomes):
-        return EXIT_BAD_INPUT
-    return EXIT_OK
+    return run_exit_code(outcomes, lambda o: bool(o.value is not None and o.value["collision"]))
 
 
 def detect_logs(config: Path, logs: Sequence[Path], outs: Sequence[Path | None] | None = None,

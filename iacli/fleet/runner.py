@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-from iacli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, IacliError
+from iacli.errors import EXIT_BAD_INPUT, EXIT_FOUND, EXIT_INTERNAL, EXIT_OK, IacliError
 
 log = logging.getLogger(__name__)
 
@@ -133,3 +133,17 @@ def run_tasks(fn: Callable[[T], R], items: Sequence[T], *, client: Any = None,
             on_done(out, done)
         fut.release()
     return [o for o in outcomes if o is not None]
+
+
+def run_exit_code(outcomes: Sequence[TaskOutcome[T]],
+                  found: Callable[[TaskOutcome[T]], bool]) -> int:
+    """A run's exit code: 1 if any outcome is a finding (``found``: a collision, an
+    infeasible motion; or its exit code is 1); else 3 if any task failed; else 2 if any
+    item was bad input; else 0."""
+    if any(found(o) or o.exit_code == EXIT_FOUND for o in outcomes):
+        return EXIT_FOUND
+    if any(o.status == FAILED for o in outcomes):
+        return EXIT_INTERNAL
+    if any(o.status == BAD_INPUT for o in outcomes):
+        return EXIT_BAD_INPUT
+    return EXIT_OK

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from iacli.errors import EXIT_BAD_INPUT, EXIT_FOUND, EXIT_INTERNAL, EXIT_OK
-from iacli.fleet.runner import BAD_INPUT, FAILED, TaskOutcome, run_tasks
+from iacli.errors import EXIT_FOUND
+from iacli.fleet.runner import TaskOutcome, run_exit_code, run_tasks
 
 
 @dataclass(frozen=True)
@@ -72,14 +72,8 @@ def scale_trajectories(config: Path, trajectories: Sequence[Path],
 
 def scale_exit_code(outcomes: Sequence[TaskOutcome[ScaleTask]]) -> int:
     """The run's exit code (module doc)."""
-    if any((o.value is not None and not o.value["feasible"]) or o.exit_code == EXIT_FOUND
-           for o in outcomes):
-        return EXIT_FOUND
-    if any(o.status == FAILED for o in outcomes):
-        return EXIT_INTERNAL
-    if any(o.status == BAD_INPUT for o in outcomes):
-        return EXIT_BAD_INPUT
-    return EXIT_OK
+    return run_exit_code(outcomes,
+                         lambda o: o.value is not None and not o.value["feasible"])
 
 
 def scale_summary_row(outcome: TaskOutcome[ScaleTask], report_dir: str,

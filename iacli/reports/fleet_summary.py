@@ -32,18 +32,23 @@ def _cell(text: str) -> str:
     return " ".join(str(text).split()).replace("|", "\\|")
 
 
+def _run_line(summary: dict[str, Any], findings: str) -> str:
+    """The run in one sentence: ``findings``, bad inputs, failures, exit code, time."""
+    c = summary["counts"]
+    where = f" on `{summary['scheduler']}`" if summary["scheduler"] else ""
+    return (f"{findings}, {c['bad_input']} bad input, {c['failed']} failed; exit code "
+            f"{summary['exit_code']}; {summary['elapsed_s']:.1f} s{where}.")
+
+
 def _unit(u: str | None) -> str:
     return "A" if u == "current" else "N·m"
 
 
 def summary_markdown(summary: dict[str, Any]) -> str:
     """summary.md: one table row per log."""
-    c = summary["counts"]
     lines = ["# iacli detect: summary", "",
-             f"{summary['logs_total']} logs: {summary['collisions']} with a collision, "
-             f"{c['bad_input']} bad input, {c['failed']} failed; exit code "
-             f"{summary['exit_code']}; {summary['elapsed_s']:.1f} s"
-             + (f" on `{summary['scheduler']}`" if summary["scheduler"] else "") + ".", "",
+             _run_line(summary, f"{summary['logs_total']} logs: {summary['collisions']} "
+                       "with a collision"), "",
              "| log | samples | collision | events | first event [s] | peak excess | time [s] "
              "| report |", "|---|---|---|---|---|---|---|---|"]
     for r in summary["logs"]:
@@ -80,12 +85,9 @@ def scale_summary_dict(rows: list[dict[str, Any]], exit_code: int, elapsed_s: fl
 
 def scale_summary_markdown(summary: dict[str, Any]) -> str:
     """summary.md of ``scale``: one table row per trajectory."""
-    c = summary["counts"]
     lines = ["# iacli scale: summary", "",
-             f"{summary['trajectories_total']} trajectories: {summary['infeasible']} "
-             f"infeasible, {c['bad_input']} bad input, {c['failed']} failed; exit code "
-             f"{summary['exit_code']}; {summary['elapsed_s']:.1f} s"
-             + (f" on `{summary['scheduler']}`" if summary["scheduler"] else "") + ".", "",
+             _run_line(summary, f"{summary['trajectories_total']} trajectories: "
+                       f"{summary['infeasible']} infeasible"), "",
              "| trajectory | feasible | c | duration before [s] | duration after [s] "
              "| time [s] | report |", "|---|---|---|---|---|---|---|"]
     for r in summary["trajectories"]:

@@ -1,6 +1,7 @@
 """``calibrate``: from a declared config and free-motion logs to a calibrated config.
 
-1. Read the logs as the detector does (:mod:`iacli.calibration.data`).
+1. Read the logs as the detector does (:mod:`iacli.calibration.data`), one task per log
+   with its rows (step 2; :mod:`iacli.calibration.tasks`: here or on a Dask cluster).
 2. Build the filtered linear model in the chosen row form (:mod:`iacli.calibration.forms`:
    the acceleration-free momentum rows by default, or the paper's per-sample rows), fit it
    by bounded least squares and flag outliers: spans whose residual is more than
@@ -32,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from iacli.calibration.data import CalibrationData, collect
+from iacli.calibration.data import CalibrationData
 from iacli.calibration.excitation import Excitation, excitation
 from iacli.calibration.forms import FORMS, FRICTION_NEEDS_PER_SAMPLE, resolve_form, row_form
 from iacli.calibration.identify import (
@@ -48,6 +49,7 @@ from iacli.calibration.identify import (
 )
 from iacli.calibration.lp import CalibrationError
 from iacli.calibration.regression import FilteredModel
+from iacli.calibration.tasks import Mapper, level1_rows_logs, prepare_logs, serial_map
 from iacli.config import INERTIA_KEYS, Config, Interval, LinkUncertainty, Payload
 from iacli.dynamics.envelope import Method
 from iacli.dynamics.interval import exact_down, exact_up
@@ -433,16 +435,18 @@ def _level1(cfg: Config, opt: CalibrationOptions, rows: Level1Rows, kept: bool) 
         ) from None
 
 
-def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None = None
-              ) -> CalibrationResult:
-    """Calibrate ``cfg`` on free-motion ``logs`` (module docstring)."""
+def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None = None,
+              mapper: Mapper = serial_map) -> CalibrationResult:
+    """Calibrate ``cfg`` on free-motion ``logs`` (module docstring); ``mapper`` runs the
+    per-log work (reading, rows), here or on a cluster (:mod:`iacli.calibration.tasks`)."""
     t0 = time.perf_counter()
     opt = options or CalibrationOptions()
     validate_options(opt)
     if opt.friction and resolve_form(cfg, opt.form) == "momentum":
         raise CalibrationError(FRICTION_NEEDS_PER_SAMPLE)
     model = build_model(cfg)
-    data = collect(model, logs, resolve_form(cfg, opt.form))
+    prep = prepare_logs(model, logs, resolve_form(cfg, opt.form), opt.method, mapper)
+    data, fm = prep.data, prep.fm
     form = row_form(data.form, opt.method)
     if opt.friction and form.name == "momentum":
         raise CalibrationError(FRICTION_NEEDS_PER_SAMPLE)
@@ -450,8 +454,6 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     for lg in data.logs:
         for w in [*lg.result.log.warnings, *lg.result.warnings]:
             warnings.append(f"{lg.path}: {w}")
-    prep = form.prepare(model, data)
-    data, fm = prep.data, prep.fm
     warnings.extend(prep.warnings)
     use = fm.use.copy()
     log.info("calibrate: %s rows of %d samples x %d joints, %d unknowns (%.1f s)", form.name,
@@ -482,7 +484,8 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
         warnings.append("level 2: the config declares no uncertain body parameter or "
                         "friction interval; only the disturbance is calibrated")
     new_model = build_model(new_cfg) if new_cfg is not cfg else model
-    l1 = _level1(cfg, opt, form.level1_rows(new_model, data, fit_rows, opt.friction),
+    l1 = _level1(cfg, opt, level1_rows_logs(new_model, data, fit_rows, opt.friction,
+                                            opt.method, mapper),
                  l2 is not None and bool((fit_rows & ~fit2).any()))
     log.info("calibrate: level 1, %d LPs (%.1f s)", l1.lp_count, time.perf_counter() - t0)
     rows = fit2 if fit2.any() else use

@@ -73,6 +73,18 @@ class CalibrationData:
         """The envelope form the logs were read for (``momentum`` or ``per_sample``)."""
         return self.logs[0].result.form if self.logs else "per_sample"
 
+    def split(self) -> list[CalibrationData]:
+        """One :class:`CalibrationData` per log, each with rows from 0 (the inverse of
+        :func:`concat`)."""
+        out = []
+        for lg in self.logs:
+            a, b = lg.start, lg.stop
+            rel = replace(lg, start=0, stop=b - a,
+                          segments=[(s - a, e - a) for s, e in lg.segments])
+            out.append(CalibrationData(self.t[a:b], self.q[a:b], self.qd[a:b],
+                                       self.qdd[a:b], self.tau[a:b], [rel]))
+        return out
+
     def segments(self) -> list[tuple[int, int, FloatArray]]:
         """Every continuous segment as ``(start, stop, h)``."""
         return [(a, b, lg.h) for lg in self.logs for a, b in lg.segments]
@@ -133,54 +145,81 @@ def torque_constant(cfg: Config) -> FloatArray | None:
     return np.array([iv.lo for iv in tpa])
 
 
+def concat(parts: list[CalibrationData]) -> CalibrationData:
+    """The logs of ``parts`` one after the other (rows renumbered); every log must be read
+    for the same envelope form (:func:`check_forms`)."""
+    logs: list[LogSamples] = []
+    row = 0
+    for part in parts:
+        for lg in part.logs:
+            logs.append(replace(lg, start=lg.start + row, stop=lg.stop + row,
+                                segments=[(a + row, b + row) for a, b in lg.segments]))
+        row += part.size
+    check_forms(logs)
+
+    def cat(name: str) -> FloatArray:
+        return np.concatenate([getattr(p, name) for p in parts])
+
+    return CalibrationData(cat("t"), cat("q"), cat("qd"), cat("qdd"), cat("tau"), logs)
+
+
+def check_forms(logs: list[LogSamples]) -> None:
+    """:class:`~iacli.errors.LogError` unless every log resolved to the same form."""
+    if len({lg.result.form for lg in logs}) > 1:
+        raise LogError("the logs resolve to different envelope forms ("
+                       + ", ".join(f"{lg.path}: {lg.result.form}" for lg in logs)
+                       + "; momentum needs measured velocities): calibrate them separately "
+                       "or give --form")
+
+
 def collect(model: RobotModel, paths: list[Path], form: str = "auto"
             ) -> CalibrationData:
     """Read every log exactly as the detector in ``form`` would (``auto``: resolved per
     log as the detector does: momentum when the log carries measured velocities); every
     log must resolve to the same form (:attr:`CalibrationData.form`). Raises
     :class:`~iacli.errors.LogError` for an unusable log."""
+    det = Detector(model, "exact", jobs=1, form=form)
+    return concat([_collect_one(det, path) for path in paths])
+
+
+def collect_log(model: RobotModel, path: Path, form: str = "auto") -> CalibrationData:
+    """:func:`collect` of one log."""
+    return _collect_one(Detector(model, "exact", jobs=1, form=form), path)
+
+
+def _collect_one(det: Detector, path: Path) -> CalibrationData:
     from iacli.logs import open_log
 
-    cfg = model.config
-    det = Detector(model, "exact", jobs=1, form=form)
+    cfg = det.cfg
     k = torque_constant(cfg)
     parts: dict[str, list[FloatArray]] = {f: [] for f in ("t", "q", "qd", "qdd", "tau")}
-    logs: list[LogSamples] = []
+    reader = open_log(path, log_spec(cfg))
+    res, blocks = det.prepared(reader)
     row = 0
-    for path in paths:
-        reader = open_log(path, log_spec(cfg))
-        res, blocks = det.prepared(reader)
-        start = row
-        cuts: list[int] = []
-        for b in blocks:
-            cuts.extend((row + np.flatnonzero(b.restart)).tolist())
-            parts["t"].append(b.t)
-            parts["q"].append(b.q)
-            parts["qd"].append(b.qd)
-            parts["qdd"].append(b.qdd)
-            parts["tau"].append(b.effort * k if k is not None else b.effort)
-            row += b.t.size
-        if row == start:
-            why = (": the momentum rows need measured velocities (--form per_sample "
-                   "differentiates positions)" if res.form == "momentum"
-                   and res.skipped.get("non-finite position or velocity") else "")
-            raise LogError(f"{reader.report.path}: no usable samples (read "
-                           f"{reader.report.samples}){why}")
-        fs = float(res.filter.get("sample_rate_hz", 0.0))   # the detector's own rate
-        if not fs > 0:
-            raise LogError(f"{reader.report.path}: the log needs at least 2 samples with "
-                           "increasing time")
-        bounds = sorted(set([start, *cuts, row]))
-        segs = [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
-        h = impulse_response(cfg.detection.filter, fs)
-        logs.append(LogSamples(reader.report.path, res, start, row, segs, fs, h))
-        log.info("%s: %d samples, %d segments, %.1f Hz, %s form", reader.report.path,
-                 row - start, len(segs), fs, res.form)
-    forms = {lg.result.form for lg in logs}
-    if len(forms) > 1:
-        raise LogError("the logs resolve to different envelope forms ("
-                       + ", ".join(f"{lg.path}: {lg.result.form}" for lg in logs)
-                       + "; momentum needs measured velocities): calibrate them separately "
-                       "or give --form")
+    cuts: list[int] = []
+    for b in blocks:
+        cuts.extend((row + np.flatnonzero(b.restart)).tolist())
+        parts["t"].append(b.t)
+        parts["q"].append(b.q)
+        parts["qd"].append(b.qd)
+        parts["qdd"].append(b.qdd)
+        parts["tau"].append(b.effort * k if k is not None else b.effort)
+        row += b.t.size
+    if row == 0:
+        why = (": the momentum rows need measured velocities (--form per_sample "
+               "differentiates positions)" if res.form == "momentum"
+               and res.skipped.get("non-finite position or velocity") else "")
+        raise LogError(f"{reader.report.path}: no usable samples (read "
+                       f"{reader.report.samples}){why}")
+    fs = float(res.filter.get("sample_rate_hz", 0.0))   # the detector's own rate
+    if not fs > 0:
+        raise LogError(f"{reader.report.path}: the log needs at least 2 samples with "
+                       "increasing time")
+    bounds = sorted(set([0, *cuts, row]))
+    segs = [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
+    h = impulse_response(cfg.detection.filter, fs)
+    lg = LogSamples(reader.report.path, res, 0, row, segs, fs, h)
+    log.info("%s: %d samples, %d segments, %.1f Hz, %s form", reader.report.path, row,
+             len(segs), fs, res.form)
     arr = {f: np.concatenate(v) for f, v in parts.items()}
-    return CalibrationData(arr["t"], arr["q"], arr["qd"], arr["qdd"], arr["tau"], logs)
+    return CalibrationData(arr["t"], arr["q"], arr["qd"], arr["qdd"], arr["tau"], [lg])

@@ -5,15 +5,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from iacli.calibration.identify import OutlierSpan
+from iacli.calibration.tasks import Mapper, serial_map
 from iacli.config import Config
 from iacli.detection.detector import Detector, log_spec
 from iacli.detection.results import BlockSink, DetectionResult
-from iacli.dynamics.model import build_model
+from iacli.dynamics.model import RobotModel, build_model
 
 
 @dataclass
@@ -29,23 +30,47 @@ class Comparison:
     sink_after: Any
 
 
-def compare(before: Config, after: Config, logs: list[tuple[Path, str]],
-            method: str = "exact", jobs: int = 1,
-            sink: Callable[[int], BlockSink] | None = None) -> list[Comparison]:
-    """Run the detector with both configs over every ``(log, role)``; ``sink(n)`` makes a
-    block sink per run (e.g. a plot buffer)."""
+@dataclass(frozen=True)
+class CompareTask:
+    """One log through the detectors of two models (``sink(n)``: a block sink per run)."""
+
+    before: RobotModel
+    after: RobotModel
+    path: Path
+    role: str
+    method: str = "exact"
+    jobs: int = 1
+    sink: Callable[[int], BlockSink] | None = None
+    shown: str = ""
+    """The log's name in the results (default: ``path``)."""
+
+
+def compare_log(task: CompareTask) -> Comparison:
+    """:class:`Comparison` of one log (:func:`compare`)."""
     from iacli.logs import open_log
 
-    dets = [Detector(build_model(c), method, jobs) for c in (before, after)]  # their form
-    out = []
-    for path, role in logs:
-        res = []
-        sinks: list[Any] = []
-        for cfg, det in zip((before, after), dets, strict=True):
-            s = sink(cfg.n) if sink is not None else None
-            res.append(det.run(open_log(path, log_spec(cfg)), (s,) if s is not None else ()))
-            sinks.append(s)
-        out.append(Comparison(res[0].path, role, res[0], res[1], sinks[0], sinks[1]))
+    res = []
+    sinks: list[Any] = []
+    for model in (task.before, task.after):
+        det = Detector(model, task.method, task.jobs)           # the config's form
+        s = task.sink(model.n) if task.sink is not None else None
+        r = det.run(open_log(task.path, log_spec(model.config)), (s,) if s is not None else ())
+        res.append(replace(r, path=task.shown) if task.shown else r)
+        sinks.append(s)
+    return Comparison(res[0].path, task.role, res[0], res[1], sinks[0], sinks[1])
+
+
+def compare(before: Config, after: Config, logs: list[tuple[Path, str]],
+            method: str = "exact", jobs: int = 1,
+            sink: Callable[[int], BlockSink] | None = None,
+            mapper: Mapper = serial_map) -> list[Comparison]:
+    """Run the detector with both configs over every ``(log, role)``, one task per log
+    (``mapper``: :mod:`iacli.calibration.tasks`; a task opens the log by its absolute path
+    and names it as given); ``sink(n)`` makes a block sink per run (e.g. a plot buffer)."""
+    mb, ma = build_model(before), build_model(after)
+    out: list[Comparison] = mapper(compare_log, [
+        CompareTask(mb, ma, path.resolve(), role, method, jobs, sink, str(path))
+        for path, role in logs])
     return out
 
 

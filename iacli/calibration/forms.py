@@ -24,11 +24,12 @@ from iacli.calibration.data import CalibrationData
 from iacli.calibration.identify import Level1Rows, level1_rows, without_per_sample_terms
 from iacli.calibration.lp import CalibrationError
 from iacli.calibration.momentum_rows import (
+    kept_rows,
     level1_rows_momentum,
     momentum_pass,
     momentum_regression,
-    non_finite_rows,
     per_sample_filtered,
+    sample_rows,
 )
 from iacli.calibration.regression import FilteredModel, build_regression, filter_all, filter_bounds
 from iacli.config import Config
@@ -146,9 +147,10 @@ class MomentumForm:
 
     def prepare(self, model: RobotModel, data: CalibrationData) -> Prepared:
         warnings: list[str] = []
-        bad = non_finite_rows(model, data)
+        bad, rows = sample_rows(model, data)
+        kept = kept_rows(rows, data, bad)
         data = _drop(data, bad, warnings, "momentum row")
-        mp = momentum_pass(model, data)
+        mp = momentum_pass(model, data, kept)
         outside = ((mp.signal < mp.lower) | (mp.signal > mp.upper)) & mp.stepped[:, None]
         lo, hi = _per_sample_term(model.config)
         return Prepared(data, int(bad.sum()), momentum_regression(model, data, mp), outside,

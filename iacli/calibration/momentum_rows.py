@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from iacli.calibration.data import CalibrationData
 from iacli.calibration.identify import Level1Rows
 from iacli.calibration.regression import FilteredModel, model_columns
-from iacli.detection.momentum import FirStream, MomentumEnvelope
+from iacli.detection.momentum import FirStream, MomentumEnvelope, SampleRows
 from iacli.dynamics.interval import IArray, down, sign_interval, up
 from iacli.dynamics.model import RobotModel
 
@@ -68,15 +68,30 @@ def _envelopes(model: RobotModel, data: CalibrationData) -> list[MomentumEnvelop
             for lg in data.logs]
 
 
-def non_finite_rows(model: RobotModel, data: CalibrationData) -> BoolArray:
-    """(T,) samples whose momentum rows are not finite (absurd positions or velocities):
-    the detector skips them and restarts its filter after them."""
+def sample_rows(model: RobotModel, data: CalibrationData
+                ) -> tuple[BoolArray, list[SampleRows]]:
+    """The per-sample momentum rows of every log of ``data`` and (T,) the samples whose
+    rows are not finite (absurd positions or velocities, or a non-finite signal): the
+    detector skips them and restarts its filter after them."""
     bad = np.zeros(data.size, dtype=bool)
+    rows = []
     for lg, env in zip(data.logs, _envelopes(model, data), strict=True):
         sl = slice(lg.start, lg.stop)
-        bad[sl] = ~env.rows(data.q[sl], data.qd[sl], data.tau[sl]).finite
+        r = env.rows(data.q[sl], data.qd[sl], data.tau[sl])
+        bad[sl] = ~r.finite
+        rows.append(r)
     bad |= ~np.isfinite(data.tau).all(axis=1)
-    return bad
+    return bad, rows
+
+
+def kept_rows(rows: list[SampleRows], data: CalibrationData, bad: BoolArray
+              ) -> list[SampleRows]:
+    """``rows`` (one per log of ``data``) without the ``bad`` (T,) samples, for the data
+    :meth:`~iacli.calibration.data.CalibrationData.drop` leaves (no log left empty)."""
+    if not bad.any():
+        return rows
+    return [r.take(np.flatnonzero(~bad[lg.start:lg.stop]))
+            for r, lg in zip(rows, data.logs, strict=True)]
 
 
 def _sign_steps(env: MomentumEnvelope, qd: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -93,21 +108,26 @@ def _sign_steps(env: MomentumEnvelope, qd: FloatArray) -> tuple[FloatArray, Floa
     return mid, rad
 
 
-def momentum_pass(model: RobotModel, data: CalibrationData) -> MomentumPass:
+def momentum_pass(model: RobotModel, data: CalibrationData,
+                  rows: list[SampleRows] | None = None) -> MomentumPass:
     """The momentum envelope of ``model``'s box over every segment of ``data`` (every row
-    finite: drop :func:`non_finite_rows` first)."""
+    finite: drop the bad samples of :func:`sample_rows` first); ``rows``: the logs'
+    per-sample rows of ``model`` if already computed (:func:`sample_rows`,
+    :func:`kept_rows`)."""
+    rows_in = rows
     n, t_all = model.n, data.size
     perm = model.perm
     out: dict[str, FloatArray] = {k: np.zeros((t_all, n)) for k in
                                   ("signal", "lower", "upper", "sign_mid", "sign_rad")}
     linear: dict[str, FloatArray] = {}
     stepped = np.zeros(t_all, dtype=bool)
-    for lg, env in zip(data.logs, _envelopes(model, data), strict=True):
+    for i, (lg, env) in enumerate(zip(data.logs, _envelopes(model, data), strict=True)):
         sl = slice(lg.start, lg.stop)
-        rows = env.rows(data.q[sl], data.qd[sl], data.tau[sl])
+        lrows = (rows_in[i] if rows_in is not None
+                 else env.rows(data.q[sl], data.qd[sl], data.tau[sl]))
         for a, b in lg.segments:
             env.reset()
-            blk = env.push_rows(data.t[a:b], rows.take(slice(a - lg.start, b - lg.start)))
+            blk = env.push_rows(data.t[a:b], lrows.take(slice(a - lg.start, b - lg.start)))
             out["signal"][a:b], out["lower"][a:b], out["upper"][a:b] = (
                 blk.signal, blk.lower, blk.upper)
             stepped[a:b] = np.cumsum(blk.stepped) > 0
@@ -116,7 +136,7 @@ def momentum_pass(model: RobotModel, data: CalibrationData) -> MomentumPass:
                 arr = linear.setdefault(k, np.zeros((t_all, v.shape[0])))
                 # model order -> configured order for the per-joint groups
                 arr[a:b] = (v[perm] if v.shape[0] == n else v).T
-            mid, rad = _sign_steps(env, rows.values["qd"][:, a - lg.start:b - lg.start])
+            mid, rad = _sign_steps(env, lrows.values["qd"][:, a - lg.start:b - lg.start])
             out["sign_mid"][a:b] = env.filt.apply(mid, None, axis=1)[0][perm].T
             rad_f = (env.filt.apply(rad, None, axis=1)[0] if env.filt.nonneg
                      else FirStream(env.habs).push(rad))

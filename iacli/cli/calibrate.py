@@ -15,6 +15,7 @@ from iacli.cli.options import (
     NoiseMode,
     OutlierMode,
     OutputFormat,
+    SchedulerOpt,
     VerboseOpt,
     choices,
     set_verbosity,
@@ -134,6 +135,7 @@ def calibrate(
     jobs: Annotated[int, typer.Option(
         "--jobs", "-j", min=0, help="Worker processes for the detector runs; 0: one per "
         "CPU.")] = 0,
+    scheduler: SchedulerOpt = None,
     verbose: VerboseOpt = False,
 ) -> None:
     """Calibrate the uncertainty box from free-motion logs.
@@ -154,6 +156,7 @@ def calibrate(
     from iacli.calibration.evaluate import compare, flagged_spans
     from iacli.config import load_config
     from iacli.errors import UsageError
+    from iacli.fleet.cluster import cluster_mapper
     from iacli.reports.calibrate_report import (
         calibrated_yaml,
         report_dict,
@@ -177,15 +180,16 @@ def calibrate(
     except OSError as exc:
         raise UsageError(f"{rep_dir}: cannot create the report directory "
                           f"({exc.strerror or exc})") from None
-    res = run_calibration(cfg, list(logs), opts)
-    spans = set(outlier_messages(res.outliers, opts.outliers))   # said after the replay
-    res.warnings = _echo([w for w in res.warnings if w not in spans])
-    text = calibrated_yaml(res, out, list(logs))
-    write_yaml(out, text)
-    new_cfg = load_config(out)       # what the user gets, exactly as written
-    comps = compare(cfg, new_cfg, [(p, "calibration") for p in logs]
-                    + [(p, "hold-out") for p in held], method.value, jobs,
-                    sink=ResidualBuffer)
+    with cluster_mapper(scheduler, "calibrate") as mapper:     # per-log reading and rows
+        res = run_calibration(cfg, list(logs), opts, mapper)
+        spans = set(outlier_messages(res.outliers, opts.outliers))   # said after the replay
+        res.warnings = _echo([w for w in res.warnings if w not in spans])
+        text = calibrated_yaml(res, out, list(logs))
+        write_yaml(out, text)
+        new_cfg = load_config(out)       # what the user gets, exactly as written
+        comps = compare(cfg, new_cfg, [(p, "calibration") for p in logs]
+                        + [(p, "hold-out") for p in held], method.value,
+                        jobs if scheduler is None else 1, sink=ResidualBuffer, mapper=mapper)
     # the outlier spans, now that the calibrated detector has seen them
     res.flagged = flagged_spans(res.outliers, comps)
     res.warnings += _echo(outlier_messages(res.outliers, opts.outliers, res.flagged))

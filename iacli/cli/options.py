@@ -69,8 +69,8 @@ EventPagesOpt = Annotated[int, typer.Option(
 SchedulerOpt = Annotated[str | None, typer.Option(
     "--scheduler", metavar="ADDRESS", help="Run one task per input on Dask: a scheduler "
     "address (tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); "
-    "workers read the inputs and write the reports, so paths must be the same on every "
-    "worker. Needs iacli[dask].")]
+    "workers read the inputs (and write detect's and scale's reports), so paths must be "
+    "the same on every worker. Needs iacli[dask].")]
 
 
 class NoiseMode(str, Enum):

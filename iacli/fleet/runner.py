@@ -147,3 +147,35 @@ def run_exit_code(outcomes: Sequence[TaskOutcome[T]],
     if any(o.status == BAD_INPUT for o in outcomes):
         return EXIT_BAD_INPUT
     return EXIT_OK
+
+
+def cluster_map(client: Any, name: str = "task") -> Callable[[Callable[[Any], Any],
+                                                              Sequence[Any]], list[Any]]:
+    """A mapper (:data:`iacli.calibration.tasks.Mapper`) on a Dask cluster: ``fn`` on every
+    item as one task each (items scattered to the workers first, keys unique to the run),
+    the results in the items' order; the first task's error is raised (an iacli error as
+    itself; a worker that died twice as :class:`~iacli.errors.InternalError`)."""
+    from iacli.errors import InternalError
+
+    def run(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        if not items:
+            return []
+        tag = uuid.uuid4().hex[:12]
+        data = client.scatter(list(items), hash=False)
+        futures = [client.submit(fn, d, pure=False, key=f"iacli-{tag}-{name}-{i}")
+                   for i, d in enumerate(data)]
+        try:
+            return list(client.gather(futures))
+        except (IacliError, OSError):
+            raise
+        except Exception as exc:
+            if type(exc).__name__ == "KilledWorker":
+                raise InternalError(f"{name}: the worker running it died (the scheduler's "
+                                    f"retries are used up): {exc}") from exc
+            raise
+        finally:
+            for f in [*futures, *data]:
+                f.release()
+
+    return run
+

@@ -1,0 +1,122 @@
+"""The per-log work of ``calibrate``, as tasks a mapper runs here or on a cluster.
+
+Reading a log and building its filtered rows (:func:`prepare_logs`), and level 1's rows on
+the calibrated box (:func:`level1_rows_logs`), depend on that log alone (each log has its
+own filter, restarted at its interruptions), so each is one task per log: ``mapper(fn,
+items)`` returns ``[fn(item) for item in items]`` in order, here (:func:`serial_map`) or on
+a Dask cluster (:func:`iacli.fleet.cluster.dask_map`); the parts are joined in the logs'
+order, so the result is the same either way. A task's error (a bad log) is the run's: a
+calibration needs every log. On a cluster the workers read the logs, so they must be at
+the same paths there (``calibrate`` makes them absolute).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iacli.calibration.data import CalibrationData, collect_log, concat
+from iacli.calibration.forms import Prepared, row_form
+from iacli.calibration.identify import Level1Rows
+from iacli.calibration.regression import FilteredModel
+from iacli.dynamics.envelope import Method
+from iacli.dynamics.model import RobotModel
+
+T = TypeVar("T")
+Mapper = Callable[[Callable[[Any], Any], Sequence[Any]], list[Any]]
+"""``mapper(fn, items) -> [fn(item) for item in items]``, in order; an item's exception is
+raised."""
+
+
+def serial_map(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+    """The :data:`Mapper` of this process: one item after the other."""
+    return [fn(item) for item in items]
+
+
+def _rows_cat(parts: Sequence[T], per_row: tuple[str, ...]) -> T:
+    """``parts[0]`` with its ``per_row`` arrays (leading axis: samples) replaced by the
+    parts' concatenation; every other field is the same in every part."""
+    first = parts[0]
+    if len(parts) == 1:
+        return first
+    values = {f.name: getattr(first, f.name) for f in fields(first)}   # type: ignore[arg-type]
+    for name in per_row:
+        values[name] = np.concatenate([getattr(p, name) for p in parts])
+    return type(first)(**values)
+
+
+_FM_ROWS = ("phi", "fric", "y", "e_lo", "e_hi", "use")
+_L1_ROWS = ("fa", "fb", "fl0", "fu0", "x_f", "use")
+
+
+@dataclass(frozen=True)
+class PrepareTask:
+    """One log to read and turn into rows of the declared box (``form``: the form to read
+    it for, ``auto`` resolved per log)."""
+
+    model: RobotModel
+    path: Path
+    form: str
+    method: Method
+    shown: str = ""
+    """The log's name in results and messages (default: ``path``)."""
+
+
+def prepare_log(task: PrepareTask) -> Prepared:
+    """Read one log (:func:`~iacli.calibration.data.collect_log`) and build its rows
+    (:meth:`~iacli.calibration.forms.RowForm.prepare`)."""
+    data = collect_log(task.model, task.path, task.form)
+    if task.shown:
+        data.logs = [replace(lg, path=task.shown, result=replace(lg.result, path=task.shown))
+                     for lg in data.logs]
+    return row_form(data.form, task.method).prepare(task.model, data)
+
+
+def prepare_logs(model: RobotModel, paths: Sequence[Path], form: str, method: Method,
+                 mapper: Mapper = serial_map) -> Prepared:
+    """Every log's :class:`~iacli.calibration.forms.Prepared` rows, one task per log,
+    joined in order (every log must resolve to the same form). A task opens the log by
+    its absolute path (a worker has its own working directory) and names it as given."""
+    parts: list[Prepared] = mapper(prepare_log, [
+        PrepareTask(model, p.resolve(), form, method, str(p)) for p in paths])
+    data = concat([p.data for p in parts])        # checks the forms
+    fm: FilteredModel = _rows_cat([p.fm for p in parts], _FM_ROWS)
+    return Prepared(data, sum(p.dropped for p in parts), fm,
+                    np.concatenate([p.outside for p in parts]),
+                    (np.concatenate([p.declared_noise[0] for p in parts]),
+                     np.concatenate([p.declared_noise[1] for p in parts])),
+                    [w for p in parts for w in p.warnings])
+
+
+@dataclass(frozen=True)
+class Level1Task:
+    """One log's samples (``data``, rows from 0), the rows to fit (``use``), on ``model``
+    (the calibrated box)."""
+
+    model: RobotModel
+    data: CalibrationData
+    use: NDArray[np.bool_]
+    friction: bool
+    method: Method
+
+
+def level1_log(task: Level1Task) -> Level1Rows:
+    """Level 1's rows of one log (:meth:`~iacli.calibration.forms.RowForm.level1_rows`)."""
+    return row_form(task.data.form, task.method).level1_rows(task.model, task.data,
+                                                             task.use, task.friction)
+
+
+def level1_rows_logs(model: RobotModel, data: CalibrationData, use: NDArray[np.bool_],
+                     friction: bool, method: Method, mapper: Mapper = serial_map
+                     ) -> Level1Rows:
+    """Level 1's rows of every log of ``data`` (``use`` (T,)), one task per log, joined in
+    order."""
+    tasks = [Level1Task(model, part, use[lg.start:lg.stop], friction, method)
+             for part, lg in zip(data.split(), data.logs, strict=True)]
+    rows: Level1Rows = _rows_cat(mapper(level1_log, tasks), _L1_ROWS)
+    return rows

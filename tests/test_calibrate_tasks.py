@@ -1,0 +1,121 @@
+"""``calibrate``'s per-log tasks (issue 14): the rows built log by log and joined are the rows
+of all logs at once, and a Dask LocalCluster gives the result of this process."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from iacli import load_config
+from iacli.calibration import CalibrationOptions, calibrate
+from iacli.calibration.data import collect
+from iacli.calibration.forms import row_form
+from iacli.calibration.tasks import level1_rows_logs, prepare_logs
+from iacli.cli.main import app
+from iacli.dynamics.model import build_model
+from iacli.errors import LogError
+
+ROOT = Path(__file__).resolve().parents[1]
+GUESS = ROOT / "configs" / "lwa4p_guess.yaml"
+FREE = ROOT / "samples" / "lwa4p" / "detect" / "lwa4p_free.csv"
+needs_dask = pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
+                                reason="Dask is the optional iacli[dask] dependency "
+                                "(installed by .[test])")
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Three pieces of the free-motion sample (1200, 900 and 1100 samples), the second
+    with a row of absurd velocity (dropped, the filter restarting after it)."""
+    tmp = tmp_path_factory.mktemp("caltasks")
+    lines = FREE.read_text().splitlines(keepends=True)
+    head, body = lines[:2], lines[2:]
+    out = []
+    for k, (a, b) in enumerate(((0, 1200), (1300, 2200), (2400, 3500))):
+        rows = body[a:b]
+        if k == 1:
+            f = rows[300].split(",")
+            f[8] = "1e200"                       # a velocity column
+            rows[300] = ",".join(f)
+        p = tmp / f"piece{k}.csv"
+        p.write_text("".join(head + rows))
+        out.append(p)
+    return out
+
+
+@pytest.mark.parametrize("form", ["momentum", "per_sample"])
+def test_rows_log_by_log_are_the_rows_of_all_logs(logs: list[Path], form: str) -> None:
+    model = build_model(load_config(GUESS))
+    whole = row_form(form).prepare(model, collect(model, logs, form))
+    joined = prepare_logs(model, logs, form, "exact")
+    assert joined.dropped == whole.dropped >= 1
+    assert [(lg.start, lg.stop, lg.segments) for lg in joined.data.logs] == \
+        [(lg.start, lg.stop, lg.segments) for lg in whole.data.logs]
+    for name in ("phi", "fric", "y", "e_lo", "e_hi", "use"):
+        np.testing.assert_array_equal(getattr(joined.fm, name), getattr(whole.fm, name), name)
+    np.testing.assert_array_equal(joined.outside, whole.outside)
+    for a, b in zip(joined.declared_noise, whole.declared_noise, strict=True):
+        np.testing.assert_array_equal(a, b)
+    use = whole.fm.use.copy()
+    use[::7] = False
+    l1a = level1_rows_logs(model, joined.data, use, False, "exact")
+    l1b = row_form(form).level1_rows(model, whole.data, use, False)
+    for name in ("fa", "fb", "fl0", "fu0", "x_f", "use"):
+        np.testing.assert_array_equal(getattr(l1a, name), getattr(l1b, name), name)
+
+
+@pytest.fixture(scope="module")
+def client() -> Any:
+    pytest.importorskip("distributed", reason="Dask is the optional iacli[dask] dependency")
+    from iacli.fleet.cluster import dask_client
+
+    with dask_client("local:2") as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def here(logs: list[Path]) -> Any:
+    return calibrate(load_config(GUESS), logs[:2], CalibrationOptions())
+
+
+@needs_dask
+def test_calibrate_on_a_cluster_is_calibrate_here(logs: list[Path], client: Any, here: Any,
+                                                   tmp_path: Path) -> None:
+    from iacli.fleet.runner import cluster_map
+
+    cfg = load_config(GUESS)
+    there = calibrate(cfg, logs[:2], CalibrationOptions(), cluster_map(client, "calibrate"))
+    assert there.quantities == here.quantities
+    assert there.config.terms == here.config.terms
+    assert [lg.path for lg in there.data.logs] == [str(p) for p in logs[:2]]   # as given
+    assert there.warnings == here.warnings
+    np.testing.assert_allclose(there.sigma, here.sigma, rtol=1e-12)
+    # a bad log is the run's one-line error, naming it
+    bad = tmp_path / "garbage.csv"
+    bad.write_bytes(b"\x00\xffnot a log" * 100)
+    with pytest.raises(LogError, match=r"garbage\.csv"):
+        calibrate(cfg, [logs[0], bad], CalibrationOptions(), cluster_map(client, "calibrate"))
+
+
+@needs_dask
+def test_cli_calibrate_scheduler(logs: list[Path], here: Any, tmp_path: Path) -> None:
+    """Relative log paths on a LocalCluster (the workers open them by absolute path): the
+    quantities of the local run."""
+    cwd = os.getcwd()
+    os.chdir(logs[0].parent)
+    try:
+        res = CliRunner().invoke(app, ["calibrate", str(GUESS), *[p.name for p in logs[:2]],
+                                       "--out", str(tmp_path / "there.yaml"), "--format",
+                                       "json", "--scheduler", "local:2"])
+    finally:
+        os.chdir(cwd)
+    assert res.exit_code == 0, res.stderr
+    got = {q["key"]: q["calibrated"] for q in json.loads(res.stdout)["quantities"]}
+    assert got == {q.key: list(q.calibrated) for q in here.quantities}

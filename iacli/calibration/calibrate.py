@@ -48,8 +48,9 @@ from iacli.calibration.identify import (
     robust_fit,
 )
 from iacli.calibration.lp import CalibrationError
+from iacli.calibration.mapper import Mapper, serial_map
 from iacli.calibration.regression import FilteredModel
-from iacli.calibration.tasks import Mapper, level1_rows_logs, prepare_logs, serial_map
+from iacli.calibration.tasks import level1_rows_logs, prepare_logs
 from iacli.config import INERTIA_KEYS, Config, Interval, LinkUncertainty, Payload
 from iacli.dynamics.envelope import Method
 from iacli.dynamics.interval import exact_down, exact_up
@@ -475,7 +476,8 @@ def calibrate(cfg: Config, logs: list[Path], options: CalibrationOptions | None 
     if opt.level == 2 and identifiable:
         if not fit2.any():
             raise CalibrationError("calibrate: every sample was flagged as an outlier")
-        l2 = level2(fm, fit2, theta, c, opt.margin, opt.noise, prep.declared_noise, cfg.joints)
+        l2 = level2(fm, fit2, theta, c, opt.margin, opt.noise, prep.declared_noise, cfg.joints,
+                    mapper)
         warnings.extend(l2.warnings)
         new_cfg, quantities = _apply_level2(cfg, fm, l2)
         log.info("calibrate: level 2, %d LPs, %d working rows (%.1f s)", l2.lp_count,

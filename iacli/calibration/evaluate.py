@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from iacli.calibration.identify import OutlierSpan
-from iacli.calibration.tasks import Mapper, serial_map
+from iacli.calibration.mapper import Mapper, serial_map
 from iacli.config import Config
 from iacli.detection.detector import Detector, log_spec
 from iacli.detection.results import BlockSink, DetectionResult

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from iacli.calibration.data import CalibrationData
 from iacli.calibration.lp import CalibrationError, DenseRows, Problem, solve
+from iacli.calibration.mapper import Mapper, serial_map
 from iacli.calibration.regression import FilteredModel, coulomb_sign, filter_all, filter_bounds
 from iacli.detection.filters import settle_samples
 from iacli.dynamics.envelope import Method, torque_envelope
@@ -240,10 +241,56 @@ def _initial_rows(fm: FilteredModel, use: BoolArray, theta: FloatArray, c: Float
 NOISE_MODES = ("declared", "fit")
 
 
+@dataclass(frozen=True)
+class _LpData:
+    """What every linear program of one level-2 phase shares (sent to a worker once):
+    the row source, bounds, prior rows, the starting working set (each LP grows its own
+    copy, so the LPs are independent) and the tolerance."""
+
+    source: SampleRows | None
+    lb: FloatArray
+    ub: FloatArray
+    a_prior: FloatArray
+    b_prior: FloatArray
+    work: frozenset[int]
+    tol: float
+    fm: FilteredModel | None = None
+    use: BoolArray | None = None
+
+
+def _noise_lp(d: _LpData, job: tuple[int, str]) -> tuple[str, float, frozenset[int], int]:
+    """Phase 1 for joint ``j``: the smallest noise bound (status, bound, working set, LPs)."""
+    j, name = job
+    assert d.fm is not None and d.use is not None
+    n = d.fm.n
+    only = np.zeros(n, dtype=bool)
+    only[j] = True
+    src = SampleRows(d.fm, d.use, np.ones(n), only)
+    cobj = np.zeros(d.lb.shape[0])
+    cobj[-1] = 1.0
+    work = {r for r in d.work if (r // 2) % n == j}
+    prob = Problem(cobj, src, d.lb, d.ub, d.a_prior, d.b_prior, work=work, tol=d.tol)
+    sol = solve(prob, f"the noise bound of {name}")
+    return sol.status, float(sol.z[-1]), frozenset(work), prob.lp_count
+
+
+def _bound_lp(d: _LpData, job: tuple[FloatArray, str, int | None]) -> tuple[float, int]:
+    """One bound of phase 3: ``min c z`` over the feasible set (value, LPs solved)."""
+    cvec, what, norm = job
+    assert d.source is not None
+    pr = Problem(cvec, d.source, d.lb, d.ub, d.a_prior, d.b_prior, homogeneous_norm=norm,
+                 work=set(d.work), tol=d.tol)
+    s = solve(pr, what)
+    if s.status != "optimal":
+        raise CalibrationError(f"calibrate: {what}: the feasible set is empty (the "
+                               "declared box cannot explain the logs)")
+    return s.value, pr.lp_count
+
+
 def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray,
            margin: float, noise: str = "declared",
            declared: tuple[FloatArray, FloatArray] | None = None,
-           joints: tuple[str, ...] = ()) -> Level2:
+           joints: tuple[str, ...] = (), mapper: Mapper = serial_map) -> Level2:
     """Tightest parameter intervals consistent with the data (set membership).
 
     ``noise="declared"``: the residual must lie in the filtered declared
@@ -251,7 +298,8 @@ def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray
     the slack: the true parameters are inside whenever the declared model holds.
     ``noise="fit"``: in ``c_j +- rho_j`` with ``rho_j`` the smallest bound any parameter
     of the box achieves, times ``1 + margin`` (tighter, no guarantee: the true noise may
-    exceed it).
+    exceed it). ``mapper`` runs the independent LPs (each joint's noise bound, each
+    parameter bound; :mod:`iacli.calibration.mapper`).
     """
     n, p = fm.n, fm.p
     nz = p + n + 1
@@ -267,24 +315,16 @@ def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray
 
     # 1. per joint, the smallest noise bound the model can explain the data with
     rho_min = np.zeros(n)
-    works: list[set[int]] = []
-    init = _initial_rows(fm, use, theta0, c0)
-    for j in range(n):
-        only = np.zeros(n, dtype=bool)
-        only[j] = True
-        src = SampleRows(fm, use, np.ones(n), only)
-        cobj = np.zeros(nz)
-        cobj[-1] = 1.0
-        work = {r for r in init if (r // 2) % n == j}
-        prob = Problem(cobj, src, lb, ub, a_prior, b_pr, work=work, tol=tol)
-        sol = solve(prob, f"the noise bound of {names[j]}")
-        lp_count += prob.lp_count
-        if sol.status != "optimal":
+    init = frozenset(_initial_rows(fm, use, theta0, c0))
+    phase1 = mapper(_noise_lp, [(j, names[j]) for j in range(n)],
+                    _LpData(None, lb, ub, a_prior, b_pr, init, tol, fm, use))
+    for j, (status, bound, _, count) in enumerate(phase1):
+        lp_count += count
+        if status != "optimal":
             raise CalibrationError(f"calibrate: {names[j]}: no parameter of the declared "
                                    "box explains the logs")
-        rho_min[j] = sol.z[-1]
-        works.append(work)
-    work_all: set[int] = set().union(*works)
+        rho_min[j] = bound
+    work_all: set[int] = set().union(*(w for _, _, w, _ in phase1))
     every = np.ones(n, dtype=bool)
     inflation = 1.0
     if noise == "declared":
@@ -330,36 +370,40 @@ def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray
     hi = np.array([col.hi for col in fm.columns])
     com: list[FloatArray] = [b.com.copy() for b in fm.bodies]
 
-    def run(cvec: FloatArray, what: str, norm: int | None = None) -> float:
-        nonlocal lp_count
-        pr = Problem(cvec, fixed, lb, ub, a_prior, b_pr, homogeneous_norm=norm,
-                     work=work_all, tol=tol)
-        s = solve(pr, what)
-        lp_count += pr.lp_count
-        if s.status != "optimal":
-            raise CalibrationError(f"calibrate: {what}: the feasible set is empty (the "
-                                   "declared box cannot explain the logs)")
-        return s.value
-
+    jobs: list[tuple[FloatArray, str, int | None]] = []
     for k, col in enumerate(fm.columns):
         if col.lo == col.hi:
             continue
-        cvec = np.zeros(nz)
-        cvec[k] = 1.0
-        lo[k] = max(col.lo, run(cvec, f"the lower bound of {col.name}"))
-        hi[k] = min(col.hi, -run(-cvec, f"the upper bound of {col.name}"))
+        for sign, side in ((1.0, "lower"), (-1.0, "upper")):
+            cvec = np.zeros(nz)
+            cvec[k] = sign
+            jobs.append((cvec, f"the {side} bound of {col.name}", None))
+    com_jobs: list[tuple[int, int]] = []
     for bi, b in enumerate(fm.bodies):
         if b.mass.lo <= 0:
             continue        # the COM is h / m: not bounded by an LP when m can be 0
         for a in range(3):
             if b.com[a, 0] == b.com[a, 1]:
                 continue
-            cvec = np.zeros(nz)
-            cvec[10 * bi + 1 + a] = 1.0
-            name = f"{b.name}.com.{'xyz'[a]}"
-            clo = run(cvec, f"the lower bound of {name}", norm=10 * bi)
-            chi = -run(-cvec, f"the upper bound of {name}", norm=10 * bi)
-            com[bi][a] = [max(b.com[a, 0], clo), min(b.com[a, 1], chi)]
+            com_jobs.append((bi, a))
+            for sign, side in ((1.0, "lower"), (-1.0, "upper")):
+                cvec = np.zeros(nz)
+                cvec[10 * bi + 1 + a] = sign
+                jobs.append((cvec, f"the {side} bound of {b.name}.com.{'xyz'[a]}", 10 * bi))
+    # every bound from the same working set (each LP adds its own violated rows)
+    bounds = mapper(_bound_lp, jobs, _LpData(fixed, lb, ub, a_prior, b_pr,
+                                             frozenset(work_all), tol))
+    lp_count += sum(c for _, c in bounds)
+    values = iter(v for v, _ in bounds)
+    for col_k, col in enumerate(fm.columns):
+        if col.lo == col.hi:
+            continue
+        lo[col_k] = max(col.lo, next(values))
+        hi[col_k] = min(col.hi, -next(values))
+    for bi, a in com_jobs:
+        b = fm.bodies[bi]
+        clo, chi = next(values), -next(values)
+        com[bi][a] = [max(b.com[a, 0], clo), min(b.com[a, 1], chi)]
     # LP tolerances: step every bound outward by a tiny fraction of the prior width
     pad = 1e-7 * (np.array([c.hi - c.lo for c in fm.columns]) + np.abs(lo) + np.abs(hi))
     lo = np.maximum(np.array([c.lo for c in fm.columns]), lo - pad)

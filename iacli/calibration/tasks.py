@@ -2,20 +2,19 @@
 
 Reading a log and building its filtered rows (:func:`prepare_logs`), and level 1's rows on
 the calibrated box (:func:`level1_rows_logs`), depend on that log alone (each log has its
-own filter, restarted at its interruptions), so each is one task per log: ``mapper(fn,
-items)`` returns ``[fn(item) for item in items]`` in order, here (:func:`serial_map`) or on
-a Dask cluster (:func:`iacli.fleet.cluster.dask_map`); the parts are joined in the logs'
-order, so the result is the same either way. A task's error (a bad log) is the run's: a
+own filter, restarted at its interruptions), so each is one task per log of a
+:class:`~iacli.calibration.mapper.Mapper`, here or on a Dask cluster; the parts are joined
+in the logs' order, so the result is the same either way. A task's error (a bad log) is the run's: a
 calibration needs every log. On a cluster the workers read the logs, so they must be at
 the same paths there (``calibrate`` makes them absolute).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,19 +22,12 @@ from numpy.typing import NDArray
 from iacli.calibration.data import CalibrationData, collect_log, concat
 from iacli.calibration.forms import Prepared, row_form
 from iacli.calibration.identify import Level1Rows
+from iacli.calibration.mapper import Mapper, serial_map
 from iacli.calibration.regression import FilteredModel
 from iacli.dynamics.envelope import Method
 from iacli.dynamics.model import RobotModel
 
 T = TypeVar("T")
-Mapper = Callable[[Callable[[Any], Any], Sequence[Any]], list[Any]]
-"""``mapper(fn, items) -> [fn(item) for item in items]``, in order; an item's exception is
-raised."""
-
-
-def serial_map(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
-    """The :data:`Mapper` of this process: one item after the other."""
-    return [fn(item) for item in items]
 
 
 def _rows_cat(parts: Sequence[T], per_row: tuple[str, ...]) -> T:

@@ -86,11 +86,11 @@ def dask_client(spec: str) -> Iterator[Any]:
 
 @contextmanager
 def cluster_mapper(spec: str | None, name: str = "task") -> Iterator[Any]:
-    """A mapper (:data:`iacli.calibration.tasks.Mapper`): this process's for ``spec``
+    """A :class:`~iacli.calibration.mapper.Mapper`: this process's for ``spec``
     ``None``, else one task per item on the cluster of ``spec`` (:func:`dask_client`,
     :func:`~iacli.fleet.runner.cluster_map`), shut down on exit."""
     if spec is None:
-        from iacli.calibration.tasks import serial_map
+        from iacli.calibration.mapper import serial_map
 
         yield serial_map
         return

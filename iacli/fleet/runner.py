@@ -149,20 +149,21 @@ def run_exit_code(outcomes: Sequence[TaskOutcome[T]],
     return EXIT_OK
 
 
-def cluster_map(client: Any, name: str = "task") -> Callable[[Callable[[Any], Any],
-                                                              Sequence[Any]], list[Any]]:
-    """A mapper (:data:`iacli.calibration.tasks.Mapper`) on a Dask cluster: ``fn`` on every
-    item as one task each (items scattered to the workers first, keys unique to the run),
-    the results in the items' order; the first task's error is raised (an iacli error as
-    itself; a worker that died twice as :class:`~iacli.errors.InternalError`)."""
+def cluster_map(client: Any, name: str = "task") -> Any:
+    """A :class:`~iacli.calibration.mapper.Mapper` on a Dask cluster: ``fn`` on every item
+    as one task each (the items scattered to the workers, ``shared`` broadcast to every
+    worker once; keys unique to the run), the results in the items' order; the first
+    task's error is raised (an iacli error as itself; a worker that died twice as
+    :class:`~iacli.errors.InternalError`)."""
     from iacli.errors import InternalError
 
-    def run(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+    def run(fn: Callable[..., Any], items: Sequence[Any], shared: Any = None) -> list[Any]:
         if not items:
             return []
         tag = uuid.uuid4().hex[:12]
         data = client.scatter(list(items), hash=False)
-        futures = [client.submit(fn, d, pure=False, key=f"iacli-{tag}-{name}-{i}")
+        head = [] if shared is None else [client.scatter(shared, broadcast=True, hash=False)]
+        futures = [client.submit(fn, *head, d, pure=False, key=f"iacli-{tag}-{name}-{i}")
                    for i, d in enumerate(data)]
         try:
             return list(client.gather(futures))
@@ -174,8 +175,7 @@ def cluster_map(client: Any, name: str = "task") -> Callable[[Callable[[Any], An
                                     f"retries are used up): {exc}") from exc
             raise
         finally:
-            for f in [*futures, *data]:
+            for f in [*futures, *data, *head]:
                 f.release()
 
     return run
-

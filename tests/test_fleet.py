@@ -381,3 +381,41 @@ def test_scale_infeasible_among_several(trajectories: list[Path], tmp_path: Path
     assert summary["infeasible"] == 2 and summary["exit_code"] == 1
     assert "iacli: error" not in res.stderr and res.stdout.count("infeasible") == 2
     assert not (out / "q.csv").exists()       # the feasible run's report is gone
+
+
+@needs_dask
+def test_a_running_scheduler_by_address(fleet: list[Path], tmp_path: Path,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--scheduler tcp://...``: iacli connects to a scheduler it did not start (here one
+    worker process of a cluster started by the test) and gives the local events; a
+    scheduler that does not answer is a one-line usage error."""
+    from distributed import LocalCluster
+
+    from iacli.errors import UsageError
+    from iacli.fleet import cluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, protocol="tcp",
+                      dashboard_address=":0") as lc:
+        assert lc.scheduler_address.startswith("tcp://")
+        with cluster.dask_client(lc.scheduler_address) as client:
+            outcomes = detect_logs(CONFIG, fleet[:2], jobs=1, client=client)
+    here = detect_logs(CONFIG, fleet[:2], jobs=1)
+    assert [o.value["events"] for o in outcomes] == [o.value["events"] for o in here]
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 1)
+    with pytest.raises(UsageError, match="cannot connect"), \
+            cluster.dask_client("tcp://127.0.0.1:9"):
+        pass
+
+
+def test_scheduler_spec(caplog: pytest.LogCaptureFixture) -> None:
+    from iacli.errors import UsageError
+    from iacli.fleet.cluster import MAX_LOCAL_WORKERS, local_workers
+
+    assert local_workers("tcp://host:8786") is None
+    assert local_workers("local:1") == 1 and local_workers("local") >= 1  # type: ignore[operator]
+    for bad in ("local:0", "local:x", "local2", f"local:{MAX_LOCAL_WORKERS + 1}"):
+        with pytest.raises(UsageError, match="--scheduler"):
+            local_workers(bad)
+    with caplog.at_level("WARNING", logger="iacli"):
+        assert local_workers(f"local:{MAX_LOCAL_WORKERS}") == MAX_LOCAL_WORKERS
+    assert "CPUs" in caplog.text

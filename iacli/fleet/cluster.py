@@ -24,19 +24,35 @@ CONNECT_TIMEOUT_S = 10
 """How long to wait for a remote scheduler before giving up."""
 WORKER_ENV = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
 """Environment of a LocalCluster's worker processes: one BLAS / OpenMP thread each."""
+MAX_LOCAL_WORKERS = 256
+"""``local:N`` above this is refused (a LocalCluster of one machine)."""
 
 
 def local_workers(spec: str) -> int | None:
     """N of ``local[:N]`` (``local``: the available CPUs), ``None`` for an address;
-    :class:`~iacli.errors.UsageError` for ``local:0`` or ``local:x``."""
+    :class:`~iacli.errors.UsageError` for ``local:0``, ``local:x`` or N above
+    :data:`MAX_LOCAL_WORKERS`; a warning when N exceeds the CPUs."""
     if not spec.startswith("local"):
         return None
     m = _LOCAL.fullmatch(spec)
     if m is None or (m.group(1) is not None and int(m.group(1)) < 1):
         raise UsageError(f"--scheduler {spec}: expected local, local:N with N >= 1, or a "
                          "scheduler address such as tcp://host:8786")
-    if m.group(1) is not None:
-        return int(m.group(1))
+    cpus = _cpus()
+    if m.group(1) is None:
+        return cpus
+    n = int(m.group(1))
+    if n > MAX_LOCAL_WORKERS:
+        raise UsageError(f"--scheduler {spec}: at most {MAX_LOCAL_WORKERS} local worker "
+                         "processes; for more, start a scheduler and workers (dask scheduler,"
+                         " dask worker) and give its address")
+    if n > cpus:
+        log.warning("--scheduler %s: %d worker processes on %d CPUs (each task keeps a "
+                    "core busy)", spec, n, cpus)
+    return n
+
+
+def _cpus() -> int:
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:                       # not on Linux

@@ -15,9 +15,8 @@ from typer.testing import CliRunner
 
 from iacli import load_config
 from iacli.calibration import CalibrationOptions, calibrate
-from iacli.calibration.data import collect
 from iacli.calibration.forms import row_form
-from iacli.calibration.tasks import level1_rows_logs, prepare_logs
+from iacli.calibration.tasks import level1_rows_logs, prepare_logs, read_logs
 from iacli.cli.main import app
 from iacli.dynamics.model import build_model
 from iacli.errors import LogError
@@ -32,14 +31,15 @@ needs_dask = pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
-    """Three pieces of the free-motion sample (1200, 900 and 1100 samples), the second
-    with a row of absurd velocity (dropped, the filter restarting after it)."""
+    """Four pieces of the free-motion sample (1200, 900, 1100 and 700 samples), the second
+    with a row of absurd velocity (dropped, the filter restarting after it), the last at
+    half the sample rate (its own filter taps)."""
     tmp = tmp_path_factory.mktemp("caltasks")
     lines = FREE.read_text().splitlines(keepends=True)
     head, body = lines[:2], lines[2:]
     out = []
-    for k, (a, b) in enumerate(((0, 1200), (1300, 2200), (2400, 3500))):
-        rows = body[a:b]
+    for k, (a, b) in enumerate(((0, 1200), (1300, 2200), (2400, 3500), (3600, 5000))):
+        rows = body[a:b] if k < 3 else body[a:b:2]
         if k == 1:
             f = rows[300].split(",")
             f[8] = "1e200"                       # a velocity column
@@ -50,10 +50,31 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     return out
 
 
-@pytest.mark.parametrize("form", ["momentum", "per_sample"])
-def test_rows_log_by_log_are_the_rows_of_all_logs(logs: list[Path], form: str) -> None:
+@pytest.mark.parametrize("form,threshold", [("momentum", None), ("per_sample", None),
+                                            ("per_sample", 2000)])
+def test_rows_log_by_log_are_the_rows_of_all_logs(logs: list[Path], form: str,
+                                                  threshold: int | None,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """``threshold``: the exact envelope's compiled backend from this many samples on,
+    more than any one log has and fewer than all: every log's rows from the kernel, as
+    for all logs at once."""
+    from iacli.dynamics import envelope, exact
+
+    if threshold is not None:
+        monkeypatch.setattr(exact, "AUTO_MIN_SAMPLES", threshold)
+        monkeypatch.setattr(envelope, "AUTO_MIN_SAMPLES", threshold)   # auto, all at once
+    backends: list[str] = []
+    real = envelope.torque_envelope
+
+    def spy(*args: Any, **kw: Any) -> Any:
+        backends.append(kw.get("backend", "auto"))
+        return real(*args, **kw)
+
+    for mod in ("forms", "regression", "identify"):
+        monkeypatch.setattr(f"iacli.calibration.{mod}.torque_envelope", spy)
     model = build_model(load_config(GUESS))
-    whole = row_form(form).prepare(model, collect(model, logs, form))
+    whole = row_form(form).prepare(model, read_logs(model, logs, form))
+    backends.clear()
     joined = prepare_logs(model, logs, form, "exact")
     assert joined.dropped == whole.dropped >= 1
     assert [(lg.start, lg.stop, lg.segments) for lg in joined.data.logs] == \
@@ -66,9 +87,26 @@ def test_rows_log_by_log_are_the_rows_of_all_logs(logs: list[Path], form: str) -
     use = whole.fm.use.copy()
     use[::7] = False
     l1a = level1_rows_logs(model, joined.data, use, False, "exact")
+    tasks_used = set(backends)
     l1b = row_form(form).level1_rows(model, whole.data, use, False)
     for name in ("fa", "fb", "fl0", "fu0", "x_f", "use"):
         np.testing.assert_array_equal(getattr(l1a, name), getattr(l1b, name), name)
+    assert {round(lg.fs) for lg in joined.data.logs} == {250, 500}     # two sample rates
+    if form == "per_sample":
+        want = "compiled" if threshold is not None else "numpy"
+        assert tasks_used == {want}, backends                 # the tasks' calls
+
+
+def test_log_names_as_given(logs: list[Path], tmp_path: Path) -> None:
+    """A symlink keeps its name (its target may have no suffix); str paths work."""
+    store = tmp_path / "store"
+    store.mkdir()
+    blob = store / "0a1b2c"
+    blob.write_bytes(logs[0].read_bytes())
+    link = tmp_path / "link.csv"
+    link.symlink_to(blob)
+    data = read_logs(build_model(load_config(GUESS)), [str(link), logs[2]])
+    assert [lg.path for lg in data.logs] == [str(link), str(logs[2])]
 
 
 @pytest.fixture(scope="module")
@@ -102,6 +140,16 @@ def test_calibrate_on_a_cluster_is_calibrate_here(logs: list[Path], client: Any,
     bad.write_bytes(b"\x00\xffnot a log" * 100)
     with pytest.raises(LogError, match=r"garbage\.csv"):
         calibrate(cfg, [logs[0], bad], CalibrationOptions(), cluster_map(client, "calibrate"))
+    # two bad logs: the first one's error, as here (not the first to fail on the cluster)
+    worse = tmp_path / "worse.csv"
+    worse.write_text("time,x\n1,2\n")
+    for order in ([bad, worse], [worse, bad]):
+        with pytest.raises(LogError) as here_err:
+            calibrate(cfg, order, CalibrationOptions())
+        with pytest.raises(LogError) as there_err:
+            calibrate(cfg, order, CalibrationOptions(), cluster_map(client, "calibrate"))
+        assert str(there_err.value) == str(here_err.value) and order[0].name in str(
+            here_err.value)
 
 
 @needs_dask
@@ -119,3 +167,14 @@ def test_cli_calibrate_scheduler(logs: list[Path], here: Any, tmp_path: Path) ->
     assert res.exit_code == 0, res.stderr
     got = {q["key"]: q["calibrated"] for q in json.loads(res.stdout)["quantities"]}
     assert got == {q.key: list(q.calibrated) for q in here.quantities}
+
+
+def test_bad_hold_out_log_leaves_nothing(logs: list[Path], tmp_path: Path) -> None:
+    bad = tmp_path / "garbage.csv"
+    bad.write_bytes(b"\x00\xffnot a log" * 100)
+    out = tmp_path / "cal.yaml"
+    res = CliRunner().invoke(app, ["calibrate", str(GUESS), str(logs[0]), "--out", str(out),
+                                   "--hold-out", str(bad), "--level", "1", "--jobs", "1"])
+    assert res.exit_code == 2 and "garbage.csv" in res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.csv"]
+

@@ -419,3 +419,21 @@ def test_scheduler_spec(caplog: pytest.LogCaptureFixture) -> None:
     with caplog.at_level("WARNING", logger="iacli"):
         assert local_workers(f"local:{MAX_LOCAL_WORKERS}") == MAX_LOCAL_WORKERS
     assert "CPUs" in caplog.text
+
+
+def _iacli_log_format() -> list[str]:
+    import logging
+
+    return [h.formatter._fmt for h in logging.getLogger("iacli").handlers  # type: ignore[union-attr]
+            if h.formatter is not None]
+
+
+@needs_dask
+def test_workers_log_as_the_cli(client: Any) -> None:
+    """A worker's iacli warnings (e.g. numba compiling) carry the CLI's prefix, not
+    Python's bare last-resort line."""
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    fmts = client.run(_iacli_log_format)
+    assert fmts and all(f == ["iacli: %(levelname)s: %(message)s"] for f in fmts.values())

@@ -172,18 +172,11 @@ def check_forms(logs: list[LogSamples]) -> None:
                        "or give --form")
 
 
-def collect(model: RobotModel, paths: list[Path], form: str = "auto"
-            ) -> CalibrationData:
-    """Read every log exactly as the detector in ``form`` would (``auto``: resolved per
-    log as the detector does: momentum when the log carries measured velocities); every
-    log must resolve to the same form (:attr:`CalibrationData.form`). Raises
-    :class:`~iacli.errors.LogError` for an unusable log."""
-    det = Detector(model, "exact", jobs=1, form=form)
-    return concat([_collect_one(det, path) for path in paths])
-
-
 def collect_log(model: RobotModel, path: Path, form: str = "auto") -> CalibrationData:
-    """:func:`collect` of one log."""
+    """One log read exactly as the detector in ``form`` would (``auto``: resolved as the
+    detector does: momentum when the log carries measured velocities); raises
+    :class:`~iacli.errors.LogError` for an unusable log. Several logs:
+    :func:`iacli.calibration.tasks.read_logs`."""
     return _collect_one(Detector(model, "exact", jobs=1, form=form), path)
 
 

@@ -11,6 +11,7 @@ from typing import Any
 
 from iacli.calibration.identify import OutlierSpan
 from iacli.calibration.mapper import Mapper, serial_map
+from iacli.calibration.tasks import task_path
 from iacli.config import Config
 from iacli.detection.detector import Detector, log_spec
 from iacli.detection.results import BlockSink, DetectionResult
@@ -55,7 +56,8 @@ def compare_log(task: CompareTask) -> Comparison:
         det = Detector(model, task.method, task.jobs)           # the config's form
         s = task.sink(model.n) if task.sink is not None else None
         r = det.run(open_log(task.path, log_spec(model.config)), (s,) if s is not None else ())
-        res.append(replace(r, path=task.shown) if task.shown else r)
+        res.append(replace(r, path=task.shown) if task.shown and task.shown != str(task.path)
+                   else r)
         sinks.append(s)
     return Comparison(res[0].path, task.role, res[0], res[1], sinks[0], sinks[1])
 
@@ -65,11 +67,12 @@ def compare(before: Config, after: Config, logs: list[tuple[Path, str]],
             sink: Callable[[int], BlockSink] | None = None,
             mapper: Mapper = serial_map) -> list[Comparison]:
     """Run the detector with both configs over every ``(log, role)``, one task per log
-    (``mapper``: :mod:`iacli.calibration.tasks`; a task opens the log by its absolute path
-    and names it as given); ``sink(n)`` makes a block sink per run (e.g. a plot buffer)."""
+    (``mapper``: :mod:`iacli.calibration.mapper`; on a cluster a task opens the log by
+    its absolute path, :func:`~iacli.calibration.tasks.task_path`, and names it as given);
+    ``sink(n)`` makes a block sink per run (e.g. a plot buffer)."""
     mb, ma = build_model(before), build_model(after)
     out: list[Comparison] = mapper(compare_log, [
-        CompareTask(mb, ma, path.resolve(), role, method, jobs, sink, str(path))
+        CompareTask(mb, ma, task_path(path, mapper), role, method, jobs, sink, str(path))
         for path, role in logs])
     return out
 

@@ -50,7 +50,7 @@ FRICTION_NEEDS_PER_SAMPLE = (
 def resolve_form(cfg: Config, form: str) -> str:
     """The form to read the logs for: ``auto`` is the config's ``detection.form`` (which
     may be ``auto`` too: then each log resolves as the detector resolves it, momentum when
-    it carries measured velocities, :func:`iacli.calibration.data.collect`)."""
+    it carries measured velocities, :func:`iacli.calibration.tasks.read_logs`)."""
     if form not in FORMS:
         raise CalibrationError(f"calibrate: form must be one of {', '.join(FORMS)}, got "
                                f"{form!r}")
@@ -115,14 +115,15 @@ class PerSampleForm:
 
     name = "per_sample"
 
-    def __init__(self, method: Method = "exact") -> None:
+    def __init__(self, method: Method = "exact", backend: str = "auto") -> None:
         self.method = method
+        self.backend = backend
 
     def prepare(self, model: RobotModel, data: CalibrationData) -> Prepared:
         warnings: list[str] = []
         with np.errstate(all="ignore"):
             env = torque_envelope(model, data.q, data.qd, (data.qdd, data.qdd),
-                                  method=self.method)
+                                  method=self.method, backend=self.backend)
         bad = np.asarray(~(np.isfinite(env.lower).all(axis=1)
                            & np.isfinite(env.upper).all(axis=1)
                            & np.isfinite(data.tau).all(axis=1)), dtype=bool)
@@ -132,12 +133,13 @@ class PerSampleForm:
         lo, hi = _per_sample_term(model.config)
         dec = filter_bounds(data, np.broadcast_to(lo, data.tau.shape).copy(),
                             np.broadcast_to(hi, data.tau.shape).copy())
-        return Prepared(data, int(bad.sum()), build_regression(model, data, self.method),
+        return Prepared(data, int(bad.sum()), build_regression(model, data, self.method,
+                                                             backend=self.backend),
                         (x_f < dl) | (x_f > dh), dec, warnings)
 
     def level1_rows(self, model: RobotModel, data: CalibrationData, use: BoolArray,
                     friction: bool) -> Level1Rows:
-        return level1_rows(model, data, use, friction, self.method)
+        return level1_rows(model, data, use, friction, self.method, self.backend)
 
 
 class MomentumForm:
@@ -163,7 +165,18 @@ class MomentumForm:
         return level1_rows_momentum(momentum_pass(without_per_sample_terms(model), data), use)
 
 
-def row_form(form: str, method: Method = "exact") -> RowForm:
+def row_form(form: str, method: Method = "exact", backend: str = "auto") -> RowForm:
     """The :class:`RowForm` of the form the logs were read for
-    (:attr:`~iacli.calibration.data.CalibrationData.form`)."""
-    return MomentumForm() if form == "momentum" else PerSampleForm(method)
+    (:attr:`~iacli.calibration.data.CalibrationData.form`); ``backend``: the exact
+    envelope's (:func:`~iacli.dynamics.envelope.torque_envelope`), ``auto`` deciding per
+    call: give :func:`envelope_backend` of all the logs' samples so that every log's rows
+    come from the same one."""
+    return MomentumForm() if form == "momentum" else PerSampleForm(method, backend)
+
+
+def envelope_backend(samples: int) -> str:
+    """The exact envelope's backend for calibration samples in all (``auto``'s rule on the
+    whole of them, not on each log)."""
+    from iacli.dynamics.exact import AUTO_MIN_SAMPLES
+
+    return "compiled" if samples >= AUTO_MIN_SAMPLES else "numpy"

@@ -4,6 +4,7 @@ friction fit (level 1) of ``iacli calibrate``. See docs/calibrate.md for the met
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from dataclasses import dataclass, field
@@ -244,8 +245,8 @@ NOISE_MODES = ("declared", "fit")
 @dataclass(frozen=True)
 class _LpData:
     """What every linear program of one level-2 phase shares (sent to a worker once):
-    the row source, bounds, prior rows, the starting working set (each LP grows its own
-    copy, so the LPs are independent) and the tolerance."""
+    the row source, bounds, prior rows, the starting working set (each task grows its
+    own copy, so the tasks are independent) and the tolerance."""
 
     source: SampleRows | None
     lb: FloatArray
@@ -274,17 +275,30 @@ def _noise_lp(d: _LpData, job: tuple[int, str]) -> tuple[str, float, frozenset[i
     return sol.status, float(sol.z[-1]), frozenset(work), prob.lp_count
 
 
-def _bound_lp(d: _LpData, job: tuple[FloatArray, str, int | None]) -> tuple[float, int]:
-    """One bound of phase 3: ``min c z`` over the feasible set (value, LPs solved)."""
-    cvec, what, norm = job
+LP_GROUPS = 4
+"""Level 2's bound LPs run in this many groups (tasks of the mapper); within a group they
+share a working set that grows with each LP (the rows one bound needed usually bind the
+next), so more groups cost more LP rounds and allow more workers. A fixed number: the
+bounds do not depend on the mapper."""
+
+
+def _bound_group(d: _LpData, jobs: list[tuple[FloatArray, str, int | None]]
+                 ) -> tuple[list[float], int, frozenset[int]]:
+    """A group of phase 3's bounds, ``min c z`` over the feasible set each, from the
+    shared working set (values, LPs solved, the group's final working set)."""
     assert d.source is not None
-    pr = Problem(cvec, d.source, d.lb, d.ub, d.a_prior, d.b_prior, homogeneous_norm=norm,
-                 work=set(d.work), tol=d.tol)
-    s = solve(pr, what)
-    if s.status != "optimal":
-        raise CalibrationError(f"calibrate: {what}: the feasible set is empty (the "
-                               "declared box cannot explain the logs)")
-    return s.value, pr.lp_count
+    work = set(d.work)
+    values, count = [], 0
+    for cvec, what, norm in jobs:
+        pr = Problem(cvec, d.source, d.lb, d.ub, d.a_prior, d.b_prior,
+                     homogeneous_norm=norm, work=work, tol=d.tol)
+        s = solve(pr, what)
+        count += pr.lp_count
+        if s.status != "optimal":
+            raise CalibrationError(f"calibrate: {what}: the feasible set is empty (the "
+                                   "declared box cannot explain the logs)")
+        values.append(s.value)
+    return values, count, frozenset(work)
 
 
 def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray,
@@ -298,8 +312,8 @@ def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray
     the slack: the true parameters are inside whenever the declared model holds.
     ``noise="fit"``: in ``c_j +- rho_j`` with ``rho_j`` the smallest bound any parameter
     of the box achieves, times ``1 + margin`` (tighter, no guarantee: the true noise may
-    exceed it). ``mapper`` runs the independent LPs (each joint's noise bound, each
-    parameter bound; :mod:`iacli.calibration.mapper`).
+    exceed it). ``mapper`` runs the independent LPs (each joint's noise bound, the
+    :data:`LP_GROUPS` groups of parameter bounds; :mod:`iacli.calibration.mapper`).
     """
     n, p = fm.n, fm.p
     nz = p + n + 1
@@ -390,11 +404,13 @@ def level2(fm: FilteredModel, use: BoolArray, theta0: FloatArray, c0: FloatArray
                 cvec = np.zeros(nz)
                 cvec[10 * bi + 1 + a] = sign
                 jobs.append((cvec, f"the {side} bound of {b.name}.com.{'xyz'[a]}", 10 * bi))
-    # every bound from the same working set (each LP adds its own violated rows)
-    bounds = mapper(_bound_lp, jobs, _LpData(fixed, lb, ub, a_prior, b_pr,
-                                             frozenset(work_all), tol))
-    lp_count += sum(c for _, c in bounds)
-    values = iter(v for v, _ in bounds)
+    # LP_GROUPS groups of consecutive bounds, each from the probe's working set
+    cuts = np.linspace(0, len(jobs), min(LP_GROUPS, len(jobs)) + 1).astype(int)
+    groups = mapper(_bound_group, [jobs[a:b] for a, b in itertools.pairwise(cuts) if b > a],
+                    _LpData(fixed, lb, ub, a_prior, b_pr, frozenset(work_all), tol))
+    lp_count += sum(c for _, c, _ in groups)
+    work_all.update(*(w for _, _, w in groups))
+    values = iter(v for vs, _, _ in groups for v in vs)
     for col_k, col in enumerate(fm.columns):
         if col.lo == col.hi:
             continue
@@ -461,14 +477,15 @@ def without_per_sample_terms(model: RobotModel, friction: bool = False) -> Robot
 
 
 def level1_rows(model: RobotModel, data: CalibrationData, use: BoolArray, friction: bool,
-                method: Method = "exact") -> Level1Rows:
+                method: Method = "exact", backend: str = "auto") -> Level1Rows:
     """:class:`Level1Rows` of the per-sample form (the envelope filtered with the
-    detector's ``h+``/``h-`` split)."""
+    detector's ``h+``/``h-`` split; ``backend``: the exact envelope's)."""
     cfg = model.config
     n, t = cfg.n, data.size
     base = without_per_sample_terms(model, friction)
     with np.errstate(all="ignore"):
-        env = torque_envelope(base, data.q, data.qd, (data.qdd, data.qdd), method=method)
+        env = torque_envelope(base, data.q, data.qd, (data.qdd, data.qdd), method=method,
+                              backend=backend)
     finite: BoolArray = np.asarray(np.isfinite(env.lower).all(axis=1)
                                    & np.isfinite(env.upper).all(axis=1), dtype=bool)
     use = use & finite

@@ -170,8 +170,9 @@ def model_columns(model: RobotModel) -> tuple[list[Column], list[int]]:
 
 
 def build_regression(model: RobotModel, data: CalibrationData, method: Method = "exact",
-                     chunk: int = 8192) -> FilteredModel:
-    """The filtered linear model of the calibration samples (module docstring)."""
+                     chunk: int = 8192, backend: str = "auto") -> FilteredModel:
+    """The filtered linear model of the calibration samples (module docstring);
+    ``backend``: the exact envelope's (of the acceleration error)."""
     cfg = model.config
     n, t_all = cfg.n, data.size
     perm = model.perm
@@ -223,7 +224,7 @@ def build_regression(model: RobotModel, data: CalibrationData, method: Method = 
         dhi = np.broadcast_to(np.array([iv.hi for iv in err]), (t_all, n))
         with np.errstate(all="ignore"):
             env = torque_envelope(m_only, data.q, np.zeros((t_all, n)), (dlo, dhi),
-                                  method=method)
+                                  method=method, backend=backend)
         e_lo += env.lower
         e_hi += env.upper
     use: BoolArray = np.asarray(np.isfinite(kappa).all(axis=1) & np.isfinite(phi).all(axis=(1, 2))

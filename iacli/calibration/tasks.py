@@ -4,13 +4,15 @@ Reading a log and building its filtered rows (:func:`prepare_logs`), and level 1
 the calibrated box (:func:`level1_rows_logs`), depend on that log alone (each log has its
 own filter, restarted at its interruptions), so each is one task per log of a
 :class:`~iacli.calibration.mapper.Mapper`, here or on a Dask cluster; the parts are joined
-in the logs' order, so the result is the same either way. A task's error (a bad log) is the run's: a
-calibration needs every log. On a cluster the workers read the logs, so they must be at
-the same paths there (``calibrate`` makes them absolute).
+in the logs' order, so the result is the same either way (the exact envelope's backend of the
+per-sample rows is decided on all the logs' samples, as if they were one). A task's error
+(a bad log) is the run's: a calibration needs every log. On a cluster the workers read the
+logs, so they must be at the same paths there (made absolute, :func:`task_path`).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -20,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iacli.calibration.data import CalibrationData, collect_log, concat
-from iacli.calibration.forms import Prepared, row_form
+from iacli.calibration.forms import Prepared, envelope_backend, row_form
 from iacli.calibration.identify import Level1Rows
 from iacli.calibration.mapper import Mapper, serial_map
 from iacli.calibration.regression import FilteredModel
@@ -47,38 +49,67 @@ _L1_ROWS = ("fa", "fb", "fl0", "fu0", "x_f", "use")
 
 
 @dataclass(frozen=True)
-class PrepareTask:
-    """One log to read and turn into rows of the declared box (``form``: the form to read
-    it for, ``auto`` resolved per log)."""
+class ReadTask:
+    """One log to read (``form``: the form to read it for, ``auto`` resolved per log;
+    ``shown``: its name in results and messages)."""
 
     model: RobotModel
     path: Path
     form: str
+    shown: str
+
+
+def read_log(task: ReadTask) -> CalibrationData:
+    """One log's samples (:func:`~iacli.calibration.data.collect_log`), named as given."""
+    data = collect_log(task.model, task.path, task.form)
+    if task.shown != str(task.path):
+        data.logs = [replace(lg, path=task.shown, result=replace(lg.result, path=task.shown))
+                     for lg in data.logs]
+    return data
+
+
+def task_path(path: str | Path, mapper: Mapper) -> Path:
+    """The path a task opens: absolute (not resolved: a symlink keeps its name) when the
+    mapper runs elsewhere (``mapper.remote``: a worker has its own working directory)."""
+    return Path(os.path.abspath(path)) if getattr(mapper, "remote", False) else Path(path)
+
+
+def read_logs(model: RobotModel, paths: Sequence[str | Path], form: str = "auto",
+              mapper: Mapper = serial_map) -> CalibrationData:
+    """Every log read as the detector reads it, one task per log, joined in order; every
+    log must resolve to the same form. Raises :class:`~iacli.errors.LogError` for an
+    unusable log (the first in the logs' order)."""
+    parts: list[CalibrationData] = mapper(read_log, [
+        ReadTask(model, task_path(p, mapper), form, str(p)) for p in paths])
+    return concat(parts)
+
+
+@dataclass(frozen=True)
+class PrepareTask:
+    """One log's samples (``data``, rows from 0) to turn into rows of the declared box
+    (``backend``: the exact envelope's, decided on all the logs' samples)."""
+
+    model: RobotModel
+    data: CalibrationData
     method: Method
-    shown: str = ""
-    """The log's name in results and messages (default: ``path``)."""
+    backend: str
 
 
 def prepare_log(task: PrepareTask) -> Prepared:
-    """Read one log (:func:`~iacli.calibration.data.collect_log`) and build its rows
-    (:meth:`~iacli.calibration.forms.RowForm.prepare`)."""
-    data = collect_log(task.model, task.path, task.form)
-    if task.shown:
-        data.logs = [replace(lg, path=task.shown, result=replace(lg.result, path=task.shown))
-                     for lg in data.logs]
-    return row_form(data.form, task.method).prepare(task.model, data)
+    """One log's rows (:meth:`~iacli.calibration.forms.RowForm.prepare`)."""
+    return row_form(task.data.form, task.method, task.backend).prepare(task.model, task.data)
 
 
-def prepare_logs(model: RobotModel, paths: Sequence[Path], form: str, method: Method,
+def prepare_logs(model: RobotModel, paths: Sequence[str | Path], form: str, method: Method,
                  mapper: Mapper = serial_map) -> Prepared:
-    """Every log's :class:`~iacli.calibration.forms.Prepared` rows, one task per log,
-    joined in order (every log must resolve to the same form). A task opens the log by
-    its absolute path (a worker has its own working directory) and names it as given."""
-    parts: list[Prepared] = mapper(prepare_log, [
-        PrepareTask(model, p.resolve(), form, method, str(p)) for p in paths])
-    data = concat([p.data for p in parts])        # checks the forms
+    """Every log's :class:`~iacli.calibration.forms.Prepared` rows: the logs read
+    (:func:`read_logs`), then one task per log for its rows, joined in order."""
+    data = read_logs(model, paths, form, mapper)
+    backend = envelope_backend(data.size)
+    parts: list[Prepared] = mapper(prepare_log, [PrepareTask(model, part, method, backend)
+                                                 for part in data.split()])
     fm: FilteredModel = _rows_cat([p.fm for p in parts], _FM_ROWS)
-    return Prepared(data, sum(p.dropped for p in parts), fm,
+    return Prepared(concat([p.data for p in parts]), sum(p.dropped for p in parts), fm,
                     np.concatenate([p.outside for p in parts]),
                     (np.concatenate([p.declared_noise[0] for p in parts]),
                      np.concatenate([p.declared_noise[1] for p in parts])),
@@ -95,12 +126,13 @@ class Level1Task:
     use: NDArray[np.bool_]
     friction: bool
     method: Method
+    backend: str
 
 
 def level1_log(task: Level1Task) -> Level1Rows:
     """Level 1's rows of one log (:meth:`~iacli.calibration.forms.RowForm.level1_rows`)."""
-    return row_form(task.data.form, task.method).level1_rows(task.model, task.data,
-                                                             task.use, task.friction)
+    form = row_form(task.data.form, task.method, task.backend)
+    return form.level1_rows(task.model, task.data, task.use, task.friction)
 
 
 def level1_rows_logs(model: RobotModel, data: CalibrationData, use: NDArray[np.bool_],
@@ -108,7 +140,8 @@ def level1_rows_logs(model: RobotModel, data: CalibrationData, use: NDArray[np.b
                      ) -> Level1Rows:
     """Level 1's rows of every log of ``data`` (``use`` (T,)), one task per log, joined in
     order."""
-    tasks = [Level1Task(model, part, use[lg.start:lg.stop], friction, method)
+    backend = envelope_backend(data.size)
+    tasks = [Level1Task(model, part, use[lg.start:lg.stop], friction, method, backend)
              for part, lg in zip(data.split(), data.logs, strict=True)]
     rows: Level1Rows = _rows_cat(mapper(level1_log, tasks), _L1_ROWS)
     return rows

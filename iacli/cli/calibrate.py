@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -81,6 +81,40 @@ def _check_paths(config: Path, urdf: Path, out: Path, report: Path | None, logs:
     return rep_dir
 
 
+def _calibrate_and_compare(cfg: Any, logs: list[Path], held: list[Path], opts: Any,
+                           out: Path, method: str, jobs: int, scheduler: str | None
+                           ) -> tuple[Any, list[Any]]:
+    """Calibrate, then replay the logs with both configs; the calibrated YAML appears
+    under ``out`` only if both succeed (a bad --hold-out log leaves nothing)."""
+    from iacli.calibration import calibrate as run_calibration
+    from iacli.calibration.calibrate import outlier_messages
+    from iacli.calibration.evaluate import compare
+    from iacli.config import load_config
+    from iacli.fleet.cluster import cluster_mapper
+    from iacli.io.atomic import AtomicFile
+    from iacli.reports.calibrate_report import calibrated_yaml
+    from iacli.reports.detect_figures import ResidualBuffer
+
+    with cluster_mapper(scheduler, "calibrate") as mapper:     # per-log reading and rows
+        res = run_calibration(cfg, logs, opts, mapper)
+        spans = set(outlier_messages(res.outliers, opts.outliers))   # said after the replay
+        res.warnings = _echo([w for w in res.warnings if w not in spans])
+        f = AtomicFile(out)
+        try:
+            f.fh.write(calibrated_yaml(res, out, logs))
+            f.fh.flush()
+            new_cfg = load_config(f.tmp)     # what the user gets, exactly as written
+            comps = compare(cfg, new_cfg, [(p, "calibration") for p in logs]
+                            + [(p, "hold-out") for p in held], method,
+                            jobs if scheduler is None else 1, sink=ResidualBuffer,
+                            mapper=mapper)
+        except BaseException:
+            f.abort()
+            raise
+        f.commit()
+    return res, comps
+
+
 @app.command()
 @handle_errors
 def calibrate(
@@ -151,20 +185,11 @@ def calibrate(
     import json
 
     from iacli.calibration import CalibrationOptions
-    from iacli.calibration import calibrate as run_calibration
     from iacli.calibration.calibrate import outlier_messages, validate_options
-    from iacli.calibration.evaluate import compare, flagged_spans
+    from iacli.calibration.evaluate import flagged_spans
     from iacli.config import load_config
     from iacli.errors import UsageError
-    from iacli.fleet.cluster import cluster_mapper
-    from iacli.reports.calibrate_report import (
-        calibrated_yaml,
-        report_dict,
-        summary_table,
-        write_report,
-        write_yaml,
-    )
-    from iacli.reports.detect_figures import ResidualBuffer
+    from iacli.reports.calibrate_report import report_dict, summary_table, write_report
     from iacli.reports.detect_report import json_safe
 
     m = parse_margin(margin)
@@ -175,21 +200,19 @@ def calibrate(
                               method=method.value, outliers=outliers,
                               outlier_threshold=outlier_sigma, noise=noise, form=form)
     validate_options(opts)
+    made = not rep_dir.exists()
     try:                                 # fail before the work, not after it
         rep_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"{rep_dir}: cannot create the report directory "
                           f"({exc.strerror or exc})") from None
-    with cluster_mapper(scheduler, "calibrate") as mapper:     # per-log reading and rows
-        res = run_calibration(cfg, list(logs), opts, mapper)
-        spans = set(outlier_messages(res.outliers, opts.outliers))   # said after the replay
-        res.warnings = _echo([w for w in res.warnings if w not in spans])
-        text = calibrated_yaml(res, out, list(logs))
-        write_yaml(out, text)
-        new_cfg = load_config(out)       # what the user gets, exactly as written
-        comps = compare(cfg, new_cfg, [(p, "calibration") for p in logs]
-                        + [(p, "hold-out") for p in held], method.value,
-                        jobs if scheduler is None else 1, sink=ResidualBuffer, mapper=mapper)
+    try:
+        res, comps = _calibrate_and_compare(cfg, list(logs), held, opts, out, method.value,
+                                            jobs, scheduler)
+    except BaseException:
+        if made and rep_dir.is_dir() and not any(rep_dir.iterdir()):
+            rep_dir.rmdir()              # nothing written: no empty report directory
+        raise
     # the outlier spans, now that the calibrated detector has seen them
     res.flagged = flagged_spans(res.outliers, comps)
     res.warnings += _echo(outlier_messages(res.outliers, opts.outliers, res.flagged))

@@ -86,6 +86,9 @@ def dask_client(spec: str) -> Iterator[Any]:
                              dashboard_address=":0", silence_logs=logging.CRITICAL) as cluster, \
                 Client(cluster) as client:
             log.info("LocalCluster of %d worker processes", n)
+            from iacli.fleet.worker_logging import WorkerLogging
+
+            client.register_plugin(WorkerLogging(logging.getLogger("iacli").getEffectiveLevel()))
             yield client
         return
     try:

@@ -149,33 +149,58 @@ def run_exit_code(outcomes: Sequence[TaskOutcome[T]],
     return EXIT_OK
 
 
-def cluster_map(client: Any, name: str = "task") -> Any:
+class ClusterMap:
     """A :class:`~iacli.calibration.mapper.Mapper` on a Dask cluster: ``fn`` on every item
     as one task each (the items scattered to the workers, ``shared`` broadcast to every
-    worker once; keys unique to the run), the results in the items' order; the first
-    task's error is raised (an iacli error as itself; a worker that died twice as
-    :class:`~iacli.errors.InternalError`)."""
-    from iacli.errors import InternalError
+    worker once; keys unique to the run), the results in the items' order. Every task
+    finishes before an error is raised, so the error is the one of the first failing item
+    in the items' order, as in this process (an iacli error as itself; a worker that died
+    twice as :class:`~iacli.errors.InternalError`). ``remote``: tasks run in other
+    processes (paths are made absolute for them)."""
 
-    def run(fn: Callable[..., Any], items: Sequence[Any], shared: Any = None) -> list[Any]:
+    remote = True
+
+    def __init__(self, client: Any, name: str = "task") -> None:
+        self.client, self.name = client, name
+
+    def __call__(self, fn: Callable[..., Any], items: Sequence[Any], shared: Any = None
+                 ) -> list[Any]:
+        from distributed import wait
+
+        from iacli.errors import InternalError
+
         if not items:
             return []
         tag = uuid.uuid4().hex[:12]
-        data = client.scatter(list(items), hash=False)
-        head = [] if shared is None else [client.scatter(shared, broadcast=True, hash=False)]
-        futures = [client.submit(fn, *head, d, pure=False, key=f"iacli-{tag}-{name}-{i}")
-                   for i, d in enumerate(data)]
+        held: list[Any] = []
         try:
-            return list(client.gather(futures))
-        except (IacliError, OSError):
-            raise
-        except Exception as exc:
-            if type(exc).__name__ == "KilledWorker":
-                raise InternalError(f"{name}: the worker running it died (the scheduler's "
-                                    f"retries are used up): {exc}") from exc
-            raise
+            data = self.client.scatter(list(items), hash=False)
+            held.extend(data)
+            head = ([] if shared is None
+                    else [self.client.scatter(shared, broadcast=True, hash=False)])
+            held.extend(head)
+            futures = [self.client.submit(fn, *head, d, pure=False,
+                                          key=f"iacli-{tag}-{self.name}-{i}")
+                       for i, d in enumerate(data)]
+            held.extend(futures)
+            wait(futures)
+            out = []
+            for f in futures:
+                try:
+                    out.append(f.result())
+                except (IacliError, OSError):
+                    raise
+                except Exception as exc:
+                    if type(exc).__name__ == "KilledWorker":
+                        raise InternalError(f"{self.name}: the worker running it died (the "
+                                            f"scheduler's retries are used up): {exc}") from exc
+                    raise
+            return out
         finally:
-            for f in [*futures, *data, *head]:
+            for f in held:
                 f.release()
 
-    return run
+
+def cluster_map(client: Any, name: str = "task") -> ClusterMap:
+    """The :class:`ClusterMap` of ``client`` (tasks named ``name`` in their keys)."""
+    return ClusterMap(client, name)

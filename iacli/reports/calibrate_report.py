@@ -404,8 +404,3 @@ def summary_table(data: dict[str, Any]) -> str:
                      + ", ".join(short_key(k) for k in data["not_identified"][:8])
                      + (" ..." if len(data["not_identified"]) > 8 else ""))
     return "\n".join(lines)
-
-
-def write_yaml(path: Path, text: str) -> None:
-    with atomic_open(path) as fh:
-        fh.write(text)

@@ -102,7 +102,9 @@ def on_cluster(cfg: Any, logs: list[Path], form: str, spec: str, expected: Any) 
     t0 = time.perf_counter()
     with dask_client(spec) as client:
         t1 = time.perf_counter()
-        calibrate(cfg, logs[:1], CalibrationOptions(form=form), cluster_map(client))  # warm
+        # warm every worker (imports, kernels loaded): one log each
+        calibrate(cfg, logs[:max(1, len(client.scheduler_info()["workers"]))],
+                  CalibrationOptions(form=form), cluster_map(client))
         t2 = time.perf_counter()
         res = calibrate(cfg, logs, CalibrationOptions(form=form), cluster_map(client))
         secs = time.perf_counter() - t2

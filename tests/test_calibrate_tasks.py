@@ -58,11 +58,12 @@ def test_rows_log_by_log_are_the_rows_of_all_logs(logs: list[Path], form: str,
     """``threshold``: the exact envelope's compiled backend from this many samples on,
     more than any one log has and fewer than all: every log's rows from the kernel, as
     for all logs at once."""
-    from iacli.dynamics import envelope, exact
+    from iacli.calibration import forms
+    from iacli.dynamics import envelope
 
-    if threshold is not None:
-        monkeypatch.setattr(exact, "AUTO_MIN_SAMPLES", threshold)
-        monkeypatch.setattr(envelope, "AUTO_MIN_SAMPLES", threshold)   # auto, all at once
+    monkeypatch.setattr(forms, "COMPILED_FROM", threshold or 10**9)
+    # all logs at once with auto: the same backend
+    monkeypatch.setattr(envelope, "AUTO_MIN_SAMPLES", threshold or 10**9)
     backends: list[str] = []
     real = envelope.torque_envelope
 

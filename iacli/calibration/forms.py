@@ -174,9 +174,16 @@ def row_form(form: str, method: Method = "exact", backend: str = "auto") -> RowF
     return MomentumForm() if form == "momentum" else PerSampleForm(method, backend)
 
 
-def envelope_backend(samples: int) -> str:
-    """The exact envelope's backend for calibration samples in all (``auto``'s rule on the
-    whole of them, not on each log)."""
-    from iacli.dynamics.exact import AUTO_MIN_SAMPLES
+COMPILED_FROM = 2_000
+"""The per-sample rows use the compiled exact envelope from this many calibration samples
+(all logs together) on. Lower than ``auto``'s threshold (:data:`iacli.dynamics.exact.
+AUTO_MIN_SAMPLES`): the rows need the envelope of an interval acceleration (the
+acceleration error), where the numpy code is slow. Measured on bench_calibrate's 40,000
+samples (8 logs): the rows took 21.7 s with numpy, 5.0 s compiled; loading the cached
+kernel costs ~0.9 s once per process."""
 
-    return "compiled" if samples >= AUTO_MIN_SAMPLES else "numpy"
+
+def envelope_backend(samples: int) -> str:
+    """The exact envelope's backend for ``samples`` calibration samples in all (decided on
+    all the logs, not on each: every log's rows from the same code)."""
+    return "compiled" if samples >= COMPILED_FROM else "numpy"

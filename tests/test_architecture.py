@@ -28,8 +28,8 @@ ALLOWED: dict[str, int] = {
     "iacli/logs/rosbag.py": 740,             # ROS 1 scan + rosbag2 + sqlite salvage
     "iacli/simulation.py": 1124,             # being edited on main; to simulation/
     # functions
-    "iacli/calibration/identify.py::level2": 129,
-    "iacli/cli/calibrate.py::calibrate": 117,   # option declarations are half of it
+    "iacli/calibration/membership.py::level2": 128,
+    "iacli/cli/calibrate.py::calibrate": 109,   # option declarations are half of it
     "iacli/config/parse.py::parse_config": 93,           # velocity_error (issue 11)
     "iacli/detection/detector.py::Detector._prepare": 82,      # need_qdd (issue 11)
     "iacli/detection/momentum.py::MomentumEnvelope.push_rows": 104,   # issue 11

@@ -15,7 +15,7 @@ from iacli.cli import options
     (options.MethodChoice, "iacli.dynamics.envelope:Method"),
     (options.UnitChoice, "iacli.dynamics.envelope:Unit"),
     (options.TrueParamsMode, "iacli.simulation:ParamsMode"),
-    (options.NoiseMode, "iacli.calibration.identify:NOISE_MODES"),
+    (options.NoiseMode, "iacli.calibration.membership:NOISE_MODES"),
     (options.OutlierMode, "iacli.calibration.calibrate:OUTLIER_MODES"),
 ])
 def test_cli_choices_match_the_library(enum: type[Enum], library: str) -> None:

@@ -7,7 +7,7 @@
    by bounded least squares and flag outliers: spans whose residual is more than
    ``outlier_threshold`` robust sigmas beyond the model's slack (a collision, a bump),
    excluded from the fit and reported, never swallowed into ``[d]``.
-3. Level 2 (set membership, :func:`~iacli.calibration.identify.level2`): the tightest
+3. Level 2 (set membership, :func:`~iacli.calibration.membership.level2`): the tightest
    interval of every uncertain parameter over the parameters that explain every sample
    within the per-joint noise bound (the smallest bound any parameter of the box achieves,
    inflated by the margin); mapped back to the config's barycentric box (mass, COM,
@@ -37,18 +37,16 @@ from iacli.calibration.data import CalibrationData
 from iacli.calibration.excitation import Excitation, excitation
 from iacli.calibration.forms import FORMS, FRICTION_NEEDS_PER_SAMPLE, resolve_form, row_form
 from iacli.calibration.identify import (
-    NOISE_MODES,
     Level1,
     Level1Rows,
-    Level2,
     OutlierSpan,
     find_outliers,
     level1,
-    level2,
     robust_fit,
 )
 from iacli.calibration.lp import CalibrationError
 from iacli.calibration.mapper import Mapper, serial_map
+from iacli.calibration.membership import NOISE_MODES, Level2, level2
 from iacli.calibration.regression import FilteredModel
 from iacli.calibration.tasks import level1_rows_logs, prepare_logs
 from iacli.config import INERTIA_KEYS, Config, Interval, LinkUncertainty, Payload

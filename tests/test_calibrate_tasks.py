@@ -4,8 +4,10 @@ of all logs at once, and a Dask LocalCluster gives the result of this process.""
 from __future__ import annotations
 
 import importlib.util
+import io
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -130,7 +132,10 @@ def test_calibrate_on_a_cluster_is_calibrate_here(logs: list[Path], client: Any,
     from iacli.fleet.runner import cluster_map
 
     cfg = load_config(GUESS)
-    there = calibrate(cfg, logs[:2], CalibrationOptions(), cluster_map(client, "calibrate"))
+    done: list[tuple[str, int, int]] = []
+    there = calibrate(cfg, logs[:2], CalibrationOptions(),
+                      cluster_map(client, "calibrate", lambda *a: done.append(a)))
+    assert ("read_log", 2, 2) in done and ("_bound_group", 4, 4) in done
     assert there.quantities == here.quantities
     assert there.config.terms == here.config.terms
     assert [lg.path for lg in there.data.logs] == [str(p) for p in logs[:2]]   # as given
@@ -179,3 +184,35 @@ def test_bad_hold_out_log_leaves_nothing(logs: list[Path], tmp_path: Path) -> No
     assert res.exit_code == 2 and "garbage.csv" in res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.csv"]
 
+
+
+class _Tty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_calibrate_progress_names_each_phase(logs: list[Path],
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """The mapper reports every item of every phase; the CLI's line names the phase."""
+    from iacli.calibration.mapper import SerialMap
+    from iacli.cli.progress import PHASES, PhaseProgress
+
+    seen: list[tuple[str, int, int]] = []
+    calibrate(load_config(GUESS), logs[:2], CalibrationOptions(), SerialMap(
+        lambda *a: seen.append(a)))
+    phases = list(dict.fromkeys(p for p, _, _ in seen))
+    assert phases == ["read_log", "prepare_log", "_noise_lp", "_bound_group", "level1_log"]
+    assert set(phases) <= set(PHASES)
+    for ph in phases:
+        counts = [(d, t) for p, d, t in seen if p == ph]
+        assert counts == [(k, counts[0][1]) for k in range(1, counts[0][1] + 1)], ph
+    err = _Tty()
+    monkeypatch.setattr(sys, "stderr", err)
+    prog = PhaseProgress(True)
+    prog("read_log", 1, 3)
+    prog("read_log", 3, 3)
+    prog("prepare_log", 1, 3)
+    prog.close()
+    text = err.getvalue()
+    assert "[1/3 logs read, ETA" in text and "[3/3 logs read, ETA" in text
+    assert "logs' rows built" in text and text.endswith("\r")

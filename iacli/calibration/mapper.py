@@ -13,15 +13,34 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
+OnDone = Callable[[str, int, int], None]
+"""``on_done(phase, done, total)`` after each item: ``phase`` the function's name, ``done``
+items finished of ``total`` (for a progress line)."""
+
 
 class Mapper(Protocol):
     def __call__(self, fn: Callable[..., Any], items: Sequence[Any],
                  shared: Any = None) -> list[Any]: ...
 
 
-def serial_map(fn: Callable[..., Any], items: Sequence[Any], shared: Any = None
-               ) -> list[Any]:
-    """The :class:`Mapper` of this process: one item after the other."""
-    if shared is None:
-        return [fn(item) for item in items]
-    return [fn(shared, item) for item in items]
+class SerialMap:
+    """The :class:`Mapper` of this process: one item after the other (``on_done``: called
+    after each)."""
+
+    remote = False
+
+    def __init__(self, on_done: OnDone | None = None) -> None:
+        self.on_done = on_done
+
+    def __call__(self, fn: Callable[..., Any], items: Sequence[Any], shared: Any = None
+                 ) -> list[Any]:
+        out = []
+        for i, item in enumerate(items):
+            out.append(fn(item) if shared is None else fn(shared, item))
+            if self.on_done is not None:
+                self.on_done(fn.__name__, i + 1, len(items))
+        return out
+
+
+serial_map = SerialMap()
+"""This process's mapper, without progress."""

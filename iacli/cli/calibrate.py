@@ -15,6 +15,7 @@ from iacli.cli.options import (
     NoiseMode,
     OutlierMode,
     OutputFormat,
+    QuietOpt,
     SchedulerOpt,
     VerboseOpt,
     choices,
@@ -82,20 +83,22 @@ def _check_paths(config: Path, urdf: Path, out: Path, report: Path | None, logs:
 
 
 def _calibrate_and_compare(cfg: Any, logs: list[Path], held: list[Path], opts: Any,
-                           out: Path, method: str, jobs: int, scheduler: str | None
-                           ) -> tuple[Any, list[Any]]:
+                           out: Path, method: str, jobs: int, scheduler: str | None,
+                           quiet: bool = False) -> tuple[Any, list[Any]]:
     """Calibrate, then replay the logs with both configs; the calibrated YAML appears
     under ``out`` only if both succeed (a bad --hold-out log leaves nothing)."""
     from iacli.calibration import calibrate as run_calibration
     from iacli.calibration.calibrate import outlier_messages
     from iacli.calibration.evaluate import compare
+    from iacli.cli.progress import PhaseProgress
     from iacli.config import load_config
     from iacli.fleet.cluster import cluster_mapper
     from iacli.io.atomic import AtomicFile
     from iacli.reports.calibrate_report import calibrated_yaml
     from iacli.reports.detect_figures import ResidualBuffer
 
-    with cluster_mapper(scheduler, "calibrate") as mapper:     # per-log reading and rows
+    prog = PhaseProgress(not quiet)
+    with cluster_mapper(scheduler, "calibrate", prog) as mapper:     # per-log work, LPs
         res = run_calibration(cfg, logs, opts, mapper)
         spans = set(outlier_messages(res.outliers, opts.outliers))   # said after the replay
         res.warnings = _echo([w for w in res.warnings if w not in spans])
@@ -111,6 +114,8 @@ def _calibrate_and_compare(cfg: Any, logs: list[Path], held: list[Path], opts: A
         except BaseException:
             f.abort()
             raise
+        finally:
+            prog.close()
         f.commit()
     return res, comps
 
@@ -170,6 +175,7 @@ def calibrate(
         "--jobs", "-j", min=0, help="Worker processes for the detector runs; 0: one per "
         "CPU.")] = 0,
     scheduler: SchedulerOpt = None,
+    quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
 ) -> None:
     """Calibrate the uncertainty box from free-motion logs.
@@ -208,7 +214,7 @@ def calibrate(
                           f"({exc.strerror or exc})") from None
     try:
         res, comps = _calibrate_and_compare(cfg, list(logs), held, opts, out, method.value,
-                                            jobs, scheduler)
+                                            jobs, scheduler, quiet)
     except BaseException:
         if made and rep_dir.is_dir() and not any(rep_dir.iterdir()):
             rep_dir.rmdir()              # nothing written: no empty report directory

@@ -15,6 +15,7 @@ from iacli.cli.options import (
     EventPagesOpt,
     MethodChoice,
     OutputFormat,
+    QuietOpt,
     ReportLevel,
     ReportOpt,
     SchedulerOpt,
@@ -75,8 +76,7 @@ def detect(
         "processes, one BLAS thread each; momentum form: threads computing the next "
         "block's rows); same results; 0: one per available CPU.")] = 0,
     scheduler: SchedulerOpt = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q",
-                                        help="No progress line on stderr.")] = False,
+    quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
 ) -> None:
     """Replay logs through the filtered interval collision detector.

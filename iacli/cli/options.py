@@ -66,6 +66,8 @@ EventPagesOpt = Annotated[int, typer.Option(
     "the width (each kept window holds up to 5000 samples in memory).")]
 
 
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress line on stderr.")]
+
 SchedulerOpt = Annotated[str | None, typer.Option(
     "--scheduler", metavar="ADDRESS", help="Run one task per input on Dask: a scheduler "
     "address (tcp://host:8786) or local[:N] (a LocalCluster of N worker processes); "

@@ -96,3 +96,30 @@ def report_dirs(logs: list[Path], out: Path | None,
         used.add(name)
         subs.append(out / name)
     return subs
+
+
+PHASES = {"read_log": "logs read", "prepare_log": "logs' rows built",
+          "_noise_lp": "noise bounds (level 2)", "_bound_group": "bound groups (level 2)",
+          "level1_log": "logs' level-1 rows", "compare_log": "logs replayed"}
+"""The phases of ``calibrate`` (its mapper's functions) as the progress line names them."""
+
+
+class PhaseProgress:
+    """``on_done(phase, done, total)`` of a mapper as a :class:`Progress` line per phase:
+    ``[3/8 logs read, ETA 0:12]`` (on a terminal only)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.phase = ""
+        self.line: Progress | None = None
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        if phase != self.phase or self.line is None:
+            self.close()
+            self.phase = phase
+            self.line = Progress(max(total, 2), self.enabled, PHASES.get(phase, phase))
+        self.line.log_done(done)
+
+    def close(self) -> None:
+        if self.line is not None:
+            self.line.close()

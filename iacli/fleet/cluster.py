@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import os
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -104,17 +104,18 @@ def dask_client(spec: str) -> Iterator[Any]:
 
 
 @contextmanager
-def cluster_mapper(spec: str | None, name: str = "task") -> Iterator[Any]:
-    """A :class:`~iacli.calibration.mapper.Mapper`: this process's for ``spec``
-    ``None``, else one task per item on the cluster of ``spec`` (:func:`dask_client`,
-    :func:`~iacli.fleet.runner.cluster_map`), shut down on exit."""
+def cluster_mapper(spec: str | None, name: str = "task",
+                   on_done: Callable[[str, int, int], None] | None = None) -> Iterator[Any]:
+    """A :class:`~iacli.calibration.mapper.Mapper`: this process's for ``spec`` ``None``,
+    else one task per item on the cluster of ``spec`` (:func:`dask_client`,
+    :func:`~iacli.fleet.runner.cluster_map`), shut down on exit; ``on_done(phase, done,
+    total)`` after each item."""
     if spec is None:
-        from iacli.calibration.mapper import serial_map
+        from iacli.calibration.mapper import SerialMap
 
-        yield serial_map
+        yield SerialMap(on_done)
         return
     from iacli.fleet.runner import cluster_map
 
     with dask_client(spec) as client:
-        yield cluster_map(client, name)
-
+        yield cluster_map(client, name, on_done)

@@ -160,12 +160,13 @@ class ClusterMap:
 
     remote = True
 
-    def __init__(self, client: Any, name: str = "task") -> None:
-        self.client, self.name = client, name
+    def __init__(self, client: Any, name: str = "task",
+                 on_done: Callable[[str, int, int], None] | None = None) -> None:
+        self.client, self.name, self.on_done = client, name, on_done
 
     def __call__(self, fn: Callable[..., Any], items: Sequence[Any], shared: Any = None
                  ) -> list[Any]:
-        from distributed import wait
+        from distributed import as_completed, wait
 
         from iacli.errors import InternalError
 
@@ -183,7 +184,11 @@ class ClusterMap:
                                           key=f"iacli-{tag}-{self.name}-{i}")
                        for i, d in enumerate(data)]
             held.extend(futures)
-            wait(futures)
+            if self.on_done is None:
+                wait(futures)
+            else:
+                for k, _ in enumerate(as_completed(futures), 1):
+                    self.on_done(fn.__name__, k, len(futures))
             out = []
             for f in futures:
                 try:
@@ -201,6 +206,8 @@ class ClusterMap:
                 f.release()
 
 
-def cluster_map(client: Any, name: str = "task") -> ClusterMap:
-    """The :class:`ClusterMap` of ``client`` (tasks named ``name`` in their keys)."""
-    return ClusterMap(client, name)
+def cluster_map(client: Any, name: str = "task",
+                on_done: Callable[[str, int, int], None] | None = None) -> ClusterMap:
+    """The :class:`ClusterMap` of ``client`` (tasks named ``name`` in their keys;
+    ``on_done(phase, done, total)`` as each task finishes)."""
+    return ClusterMap(client, name, on_done)

@@ -91,7 +91,9 @@ class _Writer:
 def _write_robot(w: _Writer, cfg: Config, path: Path) -> None:
     """The ``robot:`` section (the URDF path relative to the written file)."""
     joints = cfg.joints
-    rel = os.path.relpath(cfg.robot.urdf, Path(path).resolve().parent)
+    # the directory the file lands in: its own symlinks resolved, not the file's (a
+    # symlinked file is replaced by the written one)
+    rel = os.path.relpath(cfg.robot.urdf, Path(path).absolute().parent.resolve())
     w.line(0, "robot:")
     w.line(1, f"urdf: {_q(Path(rel).as_posix())}")
     w.line(1, "joints: [" + ", ".join(_q(j) for j in joints) + "]")

@@ -146,6 +146,16 @@ def test_calibrate_on_a_cluster_is_calibrate_here(logs: list[Path], client: Any,
     bad.write_bytes(b"\x00\xffnot a log" * 100)
     with pytest.raises(LogError, match=r"garbage\.csv"):
         calibrate(cfg, [logs[0], bad], CalibrationOptions(), cluster_map(client, "calibrate"))
+    # a relative log is named as given in the error too (the worker opened it absolute)
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with pytest.raises(LogError) as rel_err:
+            calibrate(cfg, [Path("garbage.csv")], CalibrationOptions(),
+                      cluster_map(client, "calibrate"))
+    finally:
+        os.chdir(cwd)
+    assert str(rel_err.value).startswith("garbage.csv:"), rel_err.value
     # two bad logs: the first one's error, as here (not the first to fail on the cluster)
     worse = tmp_path / "worse.csv"
     worse.write_text("time,x\n1,2\n")
@@ -180,9 +190,39 @@ def test_bad_hold_out_log_leaves_nothing(logs: list[Path], tmp_path: Path) -> No
     bad.write_bytes(b"\x00\xffnot a log" * 100)
     out = tmp_path / "cal.yaml"
     res = CliRunner().invoke(app, ["calibrate", str(GUESS), str(logs[0]), "--out", str(out),
-                                   "--hold-out", str(bad), "--level", "1", "--jobs", "1"])
+                                   "--hold-out", str(bad), "--level", "1", "--jobs", "1",
+                                   "--report", str(tmp_path / "new" / "deep")])
     assert res.exit_code == 2 and "garbage.csv" in res.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.csv"]   # nor new/
+
+
+def test_calibrated_config_through_a_symlinked_out(tmp_path: Path) -> None:
+    """The written file replaces the symlink: its URDF path is relative to the link's
+    directory, not to the link target's."""
+    from iacli.config_write import dump_config
+    from iacli.io.atomic import atomic_open
+
+    cfg = load_config(GUESS)
+    (tmp_path / "far" / "away").mkdir(parents=True)
+    target = tmp_path / "far" / "away" / "t.yaml"
+    target.write_text("old")
+    link = tmp_path / "cal.yaml"
+    link.symlink_to(target)
+    with atomic_open(link) as fh:
+        fh.write(dump_config(cfg, link))
+    assert not link.is_symlink() and load_config(link).robot.urdf == cfg.robot.urdf
+
+
+def test_task_paths_for_a_remote_mapper() -> None:
+    from iacli.calibration.mapper import serial_map
+    from iacli.calibration.tasks import task_path
+
+    class Remote:
+        remote = True
+
+    assert task_path("a/../b.csv", serial_map) == Path("a/../b.csv")
+    got = task_path("lnk/../b.csv", Remote())       # type: ignore[arg-type]
+    assert got.is_absolute() and str(got).endswith("lnk/../b.csv")   # the link followed
 
 
 

@@ -11,11 +11,12 @@ from typing import Any
 
 from iacli.calibration.identify import OutlierSpan
 from iacli.calibration.mapper import Mapper, serial_map
-from iacli.calibration.tasks import task_path
+from iacli.calibration.tasks import named_as_given, task_path
 from iacli.config import Config
 from iacli.detection.detector import Detector, log_spec
 from iacli.detection.results import BlockSink, DetectionResult
 from iacli.dynamics.model import RobotModel, build_model
+from iacli.errors import IacliError
 
 
 @dataclass
@@ -55,7 +56,11 @@ def compare_log(task: CompareTask) -> Comparison:
     for model in (task.before, task.after):
         det = Detector(model, task.method, task.jobs)           # the config's form
         s = task.sink(model.n) if task.sink is not None else None
-        r = det.run(open_log(task.path, log_spec(model.config)), (s,) if s is not None else ())
+        try:
+            r = det.run(open_log(task.path, log_spec(model.config)),
+                        (s,) if s is not None else ())
+        except IacliError as exc:
+            raise named_as_given(exc, task.path, task.shown or str(task.path)) from None
         res.append(replace(r, path=task.shown) if task.shown and task.shown != str(task.path)
                    else r)
         sinks.append(s)

@@ -12,7 +12,6 @@ logs, so they must be at the same paths there (made absolute, :func:`task_path`)
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -28,6 +27,7 @@ from iacli.calibration.mapper import Mapper, serial_map
 from iacli.calibration.regression import FilteredModel
 from iacli.dynamics.envelope import Method
 from iacli.dynamics.model import RobotModel
+from iacli.errors import IacliError
 
 T = TypeVar("T")
 
@@ -59,9 +59,20 @@ class ReadTask:
     shown: str
 
 
+def named_as_given(exc: BaseException, path: Path, shown: str) -> BaseException:
+    """``exc`` (an iacli error naming ``path``) naming the log as the user gave it."""
+    if shown == str(path) or not isinstance(exc, IacliError) or str(path) not in str(exc):
+        return exc
+    return type(exc)(str(exc).replace(str(path), shown))
+
+
 def read_log(task: ReadTask) -> CalibrationData:
-    """One log's samples (:func:`~iacli.calibration.data.collect_log`), named as given."""
-    data = collect_log(task.model, task.path, task.form)
+    """One log's samples (:func:`~iacli.calibration.data.collect_log`), named as given
+    (in its errors too)."""
+    try:
+        data = collect_log(task.model, task.path, task.form)
+    except IacliError as exc:
+        raise named_as_given(exc, task.path, task.shown) from None
     if task.shown != str(task.path):
         data.logs = [replace(lg, path=task.shown, result=replace(lg.result, path=task.shown))
                      for lg in data.logs]
@@ -71,7 +82,10 @@ def read_log(task: ReadTask) -> CalibrationData:
 def task_path(path: str | Path, mapper: Mapper) -> Path:
     """The path a task opens: absolute (not resolved: a symlink keeps its name) when the
     mapper runs elsewhere (``mapper.remote``: a worker has its own working directory)."""
-    return Path(os.path.abspath(path)) if getattr(mapper, "remote", False) else Path(path)
+    p = Path(path)
+    if not getattr(mapper, "remote", False) or p.is_absolute():
+        return p
+    return Path.cwd() / p            # not normalized: "link/../x" still follows the link
 
 
 def read_logs(model: RobotModel, paths: Sequence[str | Path], form: str = "auto",

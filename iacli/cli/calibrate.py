@@ -92,31 +92,38 @@ def _calibrate_and_compare(cfg: Any, logs: list[Path], held: list[Path], opts: A
     from iacli.calibration.evaluate import compare
     from iacli.cli.progress import PhaseProgress
     from iacli.config import load_config
+    from iacli.errors import ConfigError, InternalError
     from iacli.fleet.cluster import cluster_mapper
     from iacli.io.atomic import AtomicFile
     from iacli.reports.calibrate_report import calibrated_yaml
     from iacli.reports.detect_figures import ResidualBuffer
 
     prog = PhaseProgress(not quiet)
-    with cluster_mapper(scheduler, "calibrate", prog) as mapper:     # per-log work, LPs
-        res = run_calibration(cfg, logs, opts, mapper)
-        spans = set(outlier_messages(res.outliers, opts.outliers))   # said after the replay
-        res.warnings = _echo([w for w in res.warnings if w not in spans])
-        f = AtomicFile(out)
-        try:
+    f: AtomicFile | None = None
+    try:
+        with cluster_mapper(scheduler, "calibrate", prog) as mapper:   # per-log work, LPs
+            res = run_calibration(cfg, logs, opts, mapper)
+            spans = set(outlier_messages(res.outliers, opts.outliers))  # said after replay
+            res.warnings = _echo([w for w in res.warnings if w not in spans])
+            f = AtomicFile(out)
             f.fh.write(calibrated_yaml(res, out, logs))
             f.fh.flush()
-            new_cfg = load_config(f.tmp)     # what the user gets, exactly as written
+            try:
+                new_cfg = load_config(f.tmp)     # what the user gets, exactly as written
+            except ConfigError as exc:
+                raise InternalError(f"{out}: the calibrated config does not load: "
+                                    + str(exc).replace(f.tmp, str(out))) from None
             comps = compare(cfg, new_cfg, [(p, "calibration") for p in logs]
                             + [(p, "hold-out") for p in held], method,
                             jobs if scheduler is None else 1, sink=ResidualBuffer,
                             mapper=mapper)
-        except BaseException:
+        f.commit()                           # after the cluster has shut down
+    except BaseException:
+        if f is not None:
             f.abort()
-            raise
-        finally:
-            prog.close()
-        f.commit()
+        raise
+    finally:
+        prog.close()
     return res, comps
 
 
@@ -206,7 +213,7 @@ def calibrate(
                               method=method.value, outliers=outliers,
                               outlier_threshold=outlier_sigma, noise=noise, form=form)
     validate_options(opts)
-    made = not rep_dir.exists()
+    made = [d for d in (rep_dir, *rep_dir.parents) if not d.exists()]    # innermost first
     try:                                 # fail before the work, not after it
         rep_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -216,8 +223,9 @@ def calibrate(
         res, comps = _calibrate_and_compare(cfg, list(logs), held, opts, out, method.value,
                                             jobs, scheduler, quiet)
     except BaseException:
-        if made and rep_dir.is_dir() and not any(rep_dir.iterdir()):
-            rep_dir.rmdir()              # nothing written: no empty report directory
+        for d in made:                   # nothing written: no empty directories of this run
+            if d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
         raise
     # the outlier spans, now that the calibrated detector has seen them
     res.flagged = flagged_spans(res.outliers, comps)

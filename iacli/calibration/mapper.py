@@ -2,9 +2,11 @@
 
 ``mapper(fn, items)`` returns ``[fn(item) for item in items]`` and ``mapper(fn, items,
 shared)`` ``[fn(shared, item) for item in items]``, in the items' order, raising the first
-item's exception. :func:`serial_map` is this process's; :func:`iacli.fleet.runner.cluster_map`
-runs one task per item on a Dask cluster (``shared`` sent to every worker once). The pieces
-(a log's rows, a bound's linear program) depend on their item alone, so a result does not
+item's exception. :class:`SerialMap` (``serial_map``) is this process's;
+:func:`iacli.fleet.runner.cluster_map` runs one task per item on a Dask cluster (``shared``
+sent to every worker once; its ``remote`` attribute is true, so the callers make paths
+absolute). Both call ``on_done(phase, done, total)`` after each item if given. The pieces
+(a log's rows, a group of bound LPs) depend on their item alone, so a result does not
 depend on the mapper.
 """
 

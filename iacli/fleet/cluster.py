@@ -11,11 +11,14 @@ from __future__ import annotations
 import logging
 import os
 import re
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from iacli.errors import UsageError
+
+if TYPE_CHECKING:
+    from iacli.calibration.mapper import OnDone
 
 log = logging.getLogger(__name__)
 
@@ -104,8 +107,8 @@ def dask_client(spec: str) -> Iterator[Any]:
 
 
 @contextmanager
-def cluster_mapper(spec: str | None, name: str = "task",
-                   on_done: Callable[[str, int, int], None] | None = None) -> Iterator[Any]:
+def cluster_mapper(spec: str | None, name: str = "task", on_done: OnDone | None = None
+                   ) -> Iterator[Any]:
     """A :class:`~iacli.calibration.mapper.Mapper`: this process's for ``spec`` ``None``,
     else one task per item on the cluster of ``spec`` (:func:`dask_client`,
     :func:`~iacli.fleet.runner.cluster_map`), shut down on exit; ``on_done(phase, done,

@@ -18,9 +18,12 @@ import time
 import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 from iacli.errors import EXIT_BAD_INPUT, EXIT_FOUND, EXIT_INTERNAL, EXIT_OK, IacliError
+
+if TYPE_CHECKING:
+    from iacli.calibration.mapper import OnDone
 
 log = logging.getLogger(__name__)
 
@@ -160,8 +163,8 @@ class ClusterMap:
 
     remote = True
 
-    def __init__(self, client: Any, name: str = "task",
-                 on_done: Callable[[str, int, int], None] | None = None) -> None:
+    def __init__(self, client: Any, name: str = "task", on_done: OnDone | None = None
+                 ) -> None:
         self.client, self.name, self.on_done = client, name, on_done
 
     def __call__(self, fn: Callable[..., Any], items: Sequence[Any], shared: Any = None
@@ -206,8 +209,8 @@ class ClusterMap:
                 f.release()
 
 
-def cluster_map(client: Any, name: str = "task",
-                on_done: Callable[[str, int, int], None] | None = None) -> ClusterMap:
+def cluster_map(client: Any, name: str = "task", on_done: OnDone | None = None
+                ) -> ClusterMap:
     """The :class:`ClusterMap` of ``client`` (tasks named ``name`` in their keys;
     ``on_done(phase, done, total)`` as each task finishes)."""
     return ClusterMap(client, name, on_done)

@@ -29,7 +29,7 @@ ALLOWED: dict[str, int] = {
     "iacli/simulation.py": 1124,             # being edited on main; to simulation/
     # functions
     "iacli/calibration/membership.py::level2": 128,
-    "iacli/cli/calibrate.py::calibrate": 109,   # option declarations are half of it
+    "iacli/cli/calibrate.py::calibrate": 105,   # option declarations are half of it
     "iacli/config/parse.py::parse_config": 93,           # velocity_error (issue 11)
     "iacli/detection/detector.py::Detector._prepare": 82,      # need_qdd (issue 11)
     "iacli/detection/momentum.py::MomentumEnvelope.push_rows": 104,   # issue 11

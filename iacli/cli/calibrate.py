@@ -82,6 +82,19 @@ def _check_paths(config: Path, urdf: Path, out: Path, report: Path | None, logs:
     return rep_dir
 
 
+def _make_report_dir(rep_dir: Path) -> list[Path]:
+    """Create ``rep_dir``; returns the directories this created, innermost first."""
+    from iacli.errors import UsageError
+
+    made = [d for d in (rep_dir, *rep_dir.parents) if not d.exists()]
+    try:
+        rep_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"{rep_dir}: cannot create the report directory "
+                         f"({exc.strerror or exc})") from None
+    return made
+
+
 def _calibrate_and_compare(cfg: Any, logs: list[Path], held: list[Path], opts: Any,
                            out: Path, method: str, jobs: int, scheduler: str | None,
                            quiet: bool = False) -> tuple[Any, list[Any]]:
@@ -201,7 +214,6 @@ def calibrate(
     from iacli.calibration.calibrate import outlier_messages, validate_options
     from iacli.calibration.evaluate import flagged_spans
     from iacli.config import load_config
-    from iacli.errors import UsageError
     from iacli.reports.calibrate_report import report_dict, summary_table, write_report
     from iacli.reports.detect_report import json_safe
 
@@ -213,12 +225,7 @@ def calibrate(
                               method=method.value, outliers=outliers,
                               outlier_threshold=outlier_sigma, noise=noise, form=form)
     validate_options(opts)
-    made = [d for d in (rep_dir, *rep_dir.parents) if not d.exists()]    # innermost first
-    try:                                 # fail before the work, not after it
-        rep_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{rep_dir}: cannot create the report directory "
-                          f"({exc.strerror or exc})") from None
+    made = _make_report_dir(rep_dir)     # fail before the work, not after it
     try:
         res, comps = _calibrate_and_compare(cfg, list(logs), held, opts, out, method.value,
                                             jobs, scheduler, quiet)

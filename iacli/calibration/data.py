@@ -177,12 +177,9 @@ def collect_log(model: RobotModel, path: Path, form: str = "auto") -> Calibratio
     detector does: momentum when the log carries measured velocities); raises
     :class:`~iacli.errors.LogError` for an unusable log. Several logs:
     :func:`iacli.calibration.tasks.read_logs`."""
-    return _collect_one(Detector(model, "exact", jobs=1, form=form), path)
-
-
-def _collect_one(det: Detector, path: Path) -> CalibrationData:
     from iacli.logs import open_log
 
+    det = Detector(model, "exact", jobs=1, form=form)
     cfg = det.cfg
     k = torque_constant(cfg)
     parts: dict[str, list[FloatArray]] = {f: [] for f in ("t", "q", "qd", "qdd", "tau")}
